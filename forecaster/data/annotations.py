@@ -1,0 +1,157 @@
+"""Raw SDD ``annotations.txt`` reader (30 fps boxes, all classes) and resampling.
+
+Format, one box per line: ``track_id xmin ymin xmax ymax frame lost occluded generated "label"``.
+An agent's position is the box centre (pixels). Boxes with ``lost`` = 1 are dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from forecaster.data.root import require_file, resolve_data_root
+
+RAW_FPS = 30.0
+LABELS = ("Pedestrian", "Biker", "Skater", "Cart", "Car", "Bus")
+
+
+class AnnotationFormatError(ValueError):
+    """A malformed annotations line; the message names the file and line number."""
+
+
+@dataclass(frozen=True)
+class RawAnnotations:
+    """All kept boxes of one video, sorted by (track, frame).
+
+    Attributes:
+        track_id: int [M]; frame: int [M] (30 fps); center_px: float [M, 2];
+        occluded, generated: bool [M]; label: str [M]; path: the source file.
+    """
+
+    track_id: np.ndarray
+    frame: np.ndarray
+    center_px: np.ndarray
+    occluded: np.ndarray
+    generated: np.ndarray
+    label: np.ndarray
+    path: str
+
+    def __len__(self) -> int:
+        return int(self.track_id.shape[0])
+
+    @property
+    def track_ids(self) -> np.ndarray:
+        return np.unique(self.track_id)
+
+    def track(self, tid: int) -> tuple[np.ndarray, np.ndarray, str]:
+        """(frames [n], centres [n,2] px, label) of one track."""
+        sel = self.track_id == tid
+        if not sel.any():
+            raise KeyError(f"{self.path}: no track {tid}")
+        return self.frame[sel], self.center_px[sel], str(self.label[sel][0])
+
+
+def _diagnose(path: Path, lines: list[str]) -> None:
+    for i, line in enumerate(lines, 1):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) != 10:
+            raise AnnotationFormatError(f"{path}:{i}: {len(parts)} fields, expected 10 (track_id xmin ymin xmax ymax frame lost occluded generated \"label\")")
+        try:
+            [int(p) for p in parts[:9]]
+        except ValueError:
+            raise AnnotationFormatError(f"{path}:{i}: non-integer field in {parts[:9]}") from None
+        lab = parts[9].strip('"')
+        if lab not in LABELS:
+            raise AnnotationFormatError(f"{path}:{i}: unknown label {parts[9]}, expected one of {LABELS}")
+
+
+def read_annotations(path: str | Path) -> RawAnnotations:
+    """Parse one ``annotations.txt`` (vectorised; ~40k lines well under a second)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"annotations file {path} does not exist")
+    text = path.read_text()
+    lines = text.splitlines()
+    try:
+        split = [ln.rsplit(" ", 1) for ln in lines if ln.strip()]
+        nums = np.array(" ".join(s[0] for s in split).split(), dtype=np.int64).reshape(-1, 9)
+        labels = np.array([s[1].strip('"') for s in split])
+        if nums.shape[0] != len(split) or not np.isin(labels, LABELS).all():
+            raise ValueError
+    except ValueError:
+        _diagnose(path, lines)
+        raise AnnotationFormatError(f"{path}: malformed content") from None
+    keep = nums[:, 6] == 0
+    nums, labels = nums[keep], labels[keep]
+    order = np.lexsort((nums[:, 5], nums[:, 0]))
+    nums, labels = nums[order], labels[order]
+    center = np.stack([(nums[:, 1] + nums[:, 3]) / 2.0, (nums[:, 2] + nums[:, 4]) / 2.0], axis=1)
+    return RawAnnotations(nums[:, 0], nums[:, 5], center, nums[:, 7] == 1, nums[:, 8] == 1, labels, str(path))
+
+
+def annotations_path(scene_id: str, data: str | Path | None = None) -> Path:
+    root = resolve_data_root(data)
+    return require_file(root / "annotations" / scene_id / "annotations.txt", f"raw annotations of {scene_id}")
+
+
+def load_annotations(scene_id: str, data: str | Path | None = None) -> RawAnnotations:
+    return read_annotations(annotations_path(scene_id, data))
+
+
+def annotated_scenes(data: str | Path | None = None) -> list[str]:
+    root = resolve_data_root(data)
+    return sorted(p.parent.name for p in (root / "annotations").glob("*/annotations.txt"))
+
+
+@dataclass(frozen=True)
+class ResampledTracks:
+    """Tracks on a common time grid ``t = t0 + i * dt_s`` (seconds from frame 0).
+
+    Attributes:
+        times_s: float [T]; positions_px: float [A, T, 2], NaN where the agent is absent;
+        track_id: int [A]; label: str [A]; dt_s: the grid step.
+    """
+
+    times_s: np.ndarray
+    positions_px: np.ndarray
+    track_id: np.ndarray
+    label: np.ndarray
+    dt_s: float
+
+    @property
+    def present(self) -> np.ndarray:
+        return np.isfinite(self.positions_px[..., 0])
+
+
+def resample(ann: RawAnnotations, dt_s: float, t_start_s: float = 0.0, t_end_s: float | None = None,
+             max_gap_s: float = 1.0) -> ResampledTracks:
+    """Linearly interpolate every track onto a ``dt_s`` grid; gaps longer than ``max_gap_s`` stay NaN."""
+    if dt_s <= 0:
+        raise ValueError(f"dt_s must be positive, got {dt_s}")
+    t_all = ann.frame / RAW_FPS
+    if t_end_s is None:
+        t_end_s = float(t_all.max())
+    times = t_start_s + dt_s * np.arange(int(np.floor((t_end_s - t_start_s) / dt_s + 1e-9)) + 1)
+    tids, starts = np.unique(ann.track_id, return_index=True)
+    bounds = np.append(starts, len(ann))
+    out = np.full((tids.size, times.size, 2), np.nan)
+    for a in range(tids.size):
+        s, e = bounds[a], bounds[a + 1]
+        tt, xy = t_all[s:e], ann.center_px[s:e]
+        inside = (times >= tt[0] - 1e-9) & (times <= tt[-1] + 1e-9)
+        if not inside.any():
+            continue
+        tq = times[inside]
+        out[a, inside, 0] = np.interp(tq, tt, xy[:, 0])
+        out[a, inside, 1] = np.interp(tq, tt, xy[:, 1])
+        if e - s > 1:
+            idx = np.clip(np.searchsorted(tt, tq), 1, e - s - 1)
+            gap = (tt[idx] - tt[idx - 1]) > max_gap_s
+            sub = out[a, inside]
+            sub[gap] = np.nan
+            out[a, inside] = sub
+    return ResampledTracks(times, out, tids, ann.label[starts], dt_s)

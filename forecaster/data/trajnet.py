@@ -1,0 +1,205 @@
+"""TrajNet SDD split reader: 20-step pedestrian windows (8 observed + 12 future, 0.4 s).
+
+Accepts the shipped split (``trajnet/{train,test}_trajnet.{npz,csv}``) or any CSV with
+columns ``metaId,sceneId,trackId,frame,x,y`` (pixels of the scene's reference image,
+raw 30 fps frame numbers), so new evaluation sets can be plugged in.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from forecaster.api import HISTORY_STEPS, HORIZON_STEPS
+from forecaster.data.root import DataRootError, require_file, resolve_data_root
+from forecaster.data.scales import load_scales
+
+WINDOW = HISTORY_STEPS + HORIZON_STEPS
+FRAME_STEP = 12
+CSV_COLUMNS = ("metaId", "sceneId", "trackId", "frame", "x", "y")
+
+# Validation split: whole train videos (~15% of train), so it measures generalisation to
+# unseen scenes as test does. Every model/hyper-parameter choice is made on it.
+VAL_VIDEOS = ("bookstore_3", "gates_1", "hyang_6", "nexus_0", "gates_8")
+SPLITS = ("train", "val", "test", "train-full")
+
+
+class TrajnetFormatError(ValueError):
+    """A TrajNet file violates the format; the message names the file and the metaId or line."""
+
+
+@dataclass(frozen=True)
+class TrajnetSamples:
+    """N trajectory windows.
+
+    Attributes:
+        meta_id: int [N] trajectory ids.
+        scene_id: str [N] ``<scene>_<video>``.
+        track_id: int [N].
+        frames: int [N, 20] raw 30 fps frame numbers.
+        xy_px: float [N, 20, 2] pixels of the reference image.
+        meters_per_pixel: float [N] per-scene scale.
+        source: where the samples came from (file path).
+    """
+
+    meta_id: np.ndarray
+    scene_id: np.ndarray
+    track_id: np.ndarray
+    frames: np.ndarray
+    xy_px: np.ndarray
+    meters_per_pixel: np.ndarray
+    source: str
+
+    def __len__(self) -> int:
+        return int(self.meta_id.shape[0])
+
+    @property
+    def xy_m(self) -> np.ndarray:
+        return self.xy_px * self.meters_per_pixel[:, None, None]
+
+    @property
+    def history_px(self) -> np.ndarray:
+        return self.xy_px[:, :HISTORY_STEPS]
+
+    @property
+    def future_px(self) -> np.ndarray:
+        return self.xy_px[:, HISTORY_STEPS:]
+
+    @property
+    def history_m(self) -> np.ndarray:
+        return self.xy_m[:, :HISTORY_STEPS]
+
+    @property
+    def future_m(self) -> np.ndarray:
+        return self.xy_m[:, HISTORY_STEPS:]
+
+    @property
+    def scenes(self) -> list[str]:
+        return sorted(set(self.scene_id.tolist()))
+
+    def select(self, mask: np.ndarray) -> "TrajnetSamples":
+        """A subset by boolean mask or index array."""
+        return TrajnetSamples(
+            self.meta_id[mask], self.scene_id[mask], self.track_id[mask], self.frames[mask],
+            self.xy_px[mask], self.meters_per_pixel[mask], self.source,
+        )
+
+
+def _check_windows(path: str, meta: np.ndarray, frames: np.ndarray) -> None:
+    steps = np.diff(frames, axis=1)
+    bad = np.nonzero(np.any(steps != FRAME_STEP, axis=1))[0]
+    if bad.size:
+        i = int(bad[0])
+        raise TrajnetFormatError(
+            f"{path}: metaId {int(meta[i])} has frames {frames[i].tolist()}; expected {WINDOW} frames with step {FRAME_STEP}"
+        )
+
+
+def _assemble(path: str, meta_rows, scene_rows, track_rows, frame_rows, xy_rows, root: Path | None, scales=None) -> TrajnetSamples:
+    order = np.lexsort((frame_rows, meta_rows))
+    meta_rows, frame_rows = meta_rows[order], frame_rows[order]
+    scene_rows, track_rows, xy_rows = scene_rows[order], track_rows[order], xy_rows[order]
+    uniq, start, counts = np.unique(meta_rows, return_index=True, return_counts=True)
+    bad = np.nonzero(counts != WINDOW)[0]
+    if bad.size:
+        i = int(bad[0])
+        raise TrajnetFormatError(f"{path}: metaId {int(uniq[i])} has {int(counts[i])} rows; expected {WINDOW} (8 observed + 12 future)")
+    n = uniq.size
+    frames = frame_rows.reshape(n, WINDOW)
+    _check_windows(path, uniq, frames)
+    scene_w = scene_rows.reshape(n, WINDOW)
+    if np.any(scene_w != scene_w[:, :1]):
+        i = int(np.nonzero(np.any(scene_w != scene_w[:, :1], axis=1))[0][0])
+        raise TrajnetFormatError(f"{path}: metaId {int(uniq[i])} spans several sceneIds {sorted(set(scene_w[i]))}")
+    scene_id = scene_w[:, 0]
+    if scales is None:
+        scales = load_scales(resolve_data_root(root) if root is not None else resolve_data_root())
+    missing = sorted(set(scene_id.tolist()) - set(scales))
+    if missing:
+        raise TrajnetFormatError(f"{path}: sceneId(s) {missing} have no pixel-to-metre scale in scales/estimated_scales.yaml")
+    mpp = np.array([scales[s] for s in scene_id], dtype=np.float64)
+    return TrajnetSamples(
+        meta_id=uniq.astype(np.int64), scene_id=scene_id.astype(str), track_id=track_rows.reshape(n, WINDOW)[:, 0].astype(np.int64),
+        frames=frames.astype(np.int64), xy_px=xy_rows.reshape(n, WINDOW, 2).astype(np.float64), meters_per_pixel=mpp, source=path,
+    )
+
+
+def read_trajnet_csv(path: str | Path, root: Path | None = None) -> TrajnetSamples:
+    """Read a TrajNet-format CSV (header ``metaId,sceneId,trackId,frame,x,y``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"TrajNet CSV {path} does not exist")
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader, None)
+        if header is None or tuple(h.strip() for h in header) != CSV_COLUMNS:
+            raise TrajnetFormatError(f"{path}: line 1: header {header}, expected {','.join(CSV_COLUMNS)}")
+        rows = list(reader)
+    if not rows:
+        raise TrajnetFormatError(f"{path}: no data rows after the header")
+    bad = [i for i, r in enumerate(rows) if len(r) != 6]
+    if bad:
+        raise TrajnetFormatError(f"{path}: line {bad[0] + 2}: {len(rows[bad[0]])} fields, expected 6 ({','.join(CSV_COLUMNS)})")
+    cols = list(zip(*rows))
+    try:
+        meta = np.array(cols[0], dtype=np.float64).astype(np.int64)
+        track = np.array(cols[2], dtype=np.float64).astype(np.int64)
+        frame = np.array(cols[3], dtype=np.float64).astype(np.int64)
+        xy = np.stack([np.array(cols[4], dtype=np.float64), np.array(cols[5], dtype=np.float64)], axis=1)
+    except ValueError:
+        for i, r in enumerate(rows):
+            try:
+                [float(r[j]) for j in (0, 2, 3, 4, 5)]
+            except ValueError:
+                raise TrajnetFormatError(f"{path}: line {i + 2}: non-numeric field in {r}") from None
+        raise
+    if not np.all(np.isfinite(xy)):
+        i = int(np.nonzero(~np.isfinite(xy).all(axis=1))[0][0])
+        raise TrajnetFormatError(f"{path}: line {i + 2}: x,y must be finite, got {rows[i][4:]}")
+    return _assemble(str(path), meta, np.array(cols[1], dtype=object), track, frame, xy, root)
+
+
+def read_trajnet_npz(path: str | Path, root: Path | None = None) -> TrajnetSamples:
+    """Read the NPZ form (``traj`` [N,20,2], ``frames``, ``sceneId``, ``trackId``, ``metaId``)."""
+    path = Path(path)
+    with np.load(path, allow_pickle=False) as z:
+        missing = {"traj", "frames", "sceneId", "trackId", "metaId"} - set(z.files)
+        if missing:
+            raise TrajnetFormatError(f"{path}: missing arrays {sorted(missing)}")
+        traj, frames, scene, track, meta = z["traj"], z["frames"], z["sceneId"], z["trackId"], z["metaId"]
+    n = traj.shape[0]
+    if traj.shape[1:] != (WINDOW, 2) or frames.shape != (n, WINDOW):
+        raise TrajnetFormatError(f"{path}: traj has shape {traj.shape}, expected [N, {WINDOW}, 2] and frames [N, {WINDOW}]")
+    return _assemble(
+        str(path), np.repeat(meta, WINDOW), np.repeat(scene.astype(str), WINDOW).astype(object), np.repeat(track, WINDOW),
+        frames.reshape(-1), traj.reshape(-1, 2), root,
+    )
+
+
+def load_split(split: str, data: str | Path | None = None) -> TrajnetSamples:
+    """``train`` (train minus the validation videos), ``val``, ``test`` or ``train-full``."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
+    root = resolve_data_root(data)
+    file_split = "test" if split == "test" else "train"
+    npz = root / "trajnet" / f"{file_split}_trajnet.npz"
+    if npz.is_file():
+        samples = read_trajnet_npz(npz, root)
+    else:
+        samples = read_trajnet_csv(require_file(root / "trajnet" / f"{file_split}_trajnet.csv", f"TrajNet {file_split} split"), root)
+    if split in ("test", "train-full"):
+        return samples
+    in_val = np.isin(samples.scene_id, VAL_VIDEOS)
+    if split == "val" and not in_val.any():
+        raise DataRootError(f"{samples.source}: none of the validation videos {VAL_VIDEOS} present")
+    return samples.select(in_val if split == "val" else ~in_val)
+
+
+def load_samples(split: str | None = None, csv_path: str | Path | None = None, data: str | Path | None = None) -> TrajnetSamples:
+    """One entry point for the CLI: a named split or any TrajNet-format CSV."""
+    if csv_path is not None:
+        return read_trajnet_csv(csv_path, resolve_data_root(data))
+    return load_split(split or "test", data)
