@@ -1,0 +1,180 @@
+"""One closed-loop episode: world + forecaster + controller -> EpisodeRecord.
+
+The forecaster is queried every 0.4 s with the last 8 positions (0.4 s apart, NaN-padded)
+of the agents near the robot; the controller acts every simulation step with the latest
+forecast. With ``latency='measured'`` (or ``'fixed'``) a forecast only reaches the
+controller after its compute time, so slow forecasters pay for it as they would on a robot.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from forecaster.api import FORECAST_DT_S, Forecaster, ForecasterError, safe_predict
+from forecaster.metrics import per_sample_errors
+from testbed.control.base import Controller, Forecast
+from testbed.record import ContactRecord, EpisodeRecord
+from testbed.scenario import Scenario
+
+LATENCY_MODES = ("none", "measured", "fixed")
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """How the loop is closed.
+
+    Attributes:
+        forecast_radius_m: agents within this distance of the robot are forecast.
+        max_forecast_agents: at most this many (nearest first).
+        latency: ``none`` (forecast available at once), ``measured`` (after its measured compute
+            time) or ``fixed`` (after ``fixed_latency_s``).
+        fixed_latency_s: the delay for ``latency='fixed'``.
+        video_path: write an MP4 of the episode here (None: no video).
+    """
+
+    forecast_radius_m: float = 12.0
+    max_forecast_agents: int = 20
+    latency: str = "none"
+    fixed_latency_s: float = 0.0
+    video_path: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.latency not in LATENCY_MODES:
+            raise ValueError(f"EpisodeConfig.latency must be one of {LATENCY_MODES}, got {self.latency!r}")
+        if self.forecast_radius_m <= 0 or self.max_forecast_agents < 1 or self.fixed_latency_s < 0:
+            raise ValueError("EpisodeConfig: forecast_radius_m > 0, max_forecast_agents >= 1, fixed_latency_s >= 0 expected")
+
+
+def episode_key(scenario_file: str, scenario: Scenario, forecaster_name: str, controller_name: str) -> str:
+    return f"{Path(scenario_file).stem}/{scenario.name}/{forecaster_name}/{controller_name}/seed{scenario.seed}"
+
+
+def _forecast_from(pred_traj: np.ndarray, prob: np.ndarray, current: np.ndarray, radius: np.ndarray) -> Forecast:
+    traj = np.concatenate([np.repeat(current[:, None, None, :], pred_traj.shape[1], axis=1), pred_traj], axis=2)
+    return Forecast(traj, prob, radius, np.ones(len(current), bool), 0.0, FORECAST_DT_S)
+
+
+def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controller, key: str = "",
+                data: str | Path | None = None, config: EpisodeConfig = EpisodeConfig(),
+                meta: dict | None = None) -> EpisodeRecord:
+    """Run one episode; any failure (forecaster, controller, world) returns a ``failed`` record with its reason."""
+    from testbed.crowd import make_world  # the world is heavy; import here keeps `testbed report` light
+
+    base = dict(key=key, meta=meta or {}, dt_s=scenario.dt_s, goal=tuple(map(float, scenario.goal)),
+                goal_tolerance_m=scenario.goal_tolerance_m, robot_radius_m=scenario.robot.radius_m,
+                duration_s=scenario.duration_s)
+    try:
+        world = make_world(scenario, data)
+    except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
+        return EpisodeRecord(status="failed", reason=f"world: {type(exc).__name__}: {exc}", **base)
+    log: dict[str, list] = {k: [] for k in ("times_s", "robot", "commands", "clipped", "min_dist_agents_m",
+                                             "min_dist_obstacles_m", "controller_ms", "forecaster_ms",
+                                             "forecast_min_ade_m", "forecast_min_fde_m")}
+    contacts: list[ContactRecord] = []
+    open_contacts: dict[tuple[str, int], int] = {}
+    frames = []
+    renderer = None
+    if config.video_path:
+        from testbed.render import FrameRenderer
+
+        renderer = FrameRenderer(world.scene)
+    try:
+        controller.reset(scenario, world.scene)
+        ctx = world.scene.context()
+        period = max(1, int(round(FORECAST_DT_S / scenario.dt_s)))
+        n_steps = int(math.ceil(scenario.duration_s / scenario.dt_s - 1e-9))
+        forecast, pending, issued_at = Forecast.empty(), None, 0.0
+        robot0 = world.robot
+        log["times_s"].append(world.time_s)
+        log["robot"].append(robot0.as_array().tolist())
+        d_ag, d_ob = world.surface_distances()
+        log["min_dist_agents_m"].append(d_ag)
+        log["min_dist_obstacles_m"].append(d_ob)
+        terminated = False
+        for step in range(n_steps):
+            now = world.time_s
+            if step % period == 0:
+                new, ms = _issue_forecast(world, forecaster, ctx, config, log)
+                log["forecaster_ms"].append(ms)
+                delay = {"none": 0.0, "measured": ms / 1000.0, "fixed": config.fixed_latency_s}[config.latency]
+                pending = (now + delay, now, new)
+            if pending is not None and pending[0] <= now + 1e-9:
+                _, issued_at, forecast = pending
+                pending = None
+            obs = world.control_observation()
+            t0 = time.perf_counter()
+            v, w = controller.act(obs, replace(forecast, age_s=now - issued_at))
+            log["controller_ms"].append((time.perf_counter() - t0) * 1000.0)
+            res = world.step(float(v), float(w))
+            log["times_s"].append(world.time_s)
+            log["robot"].append(world.robot.as_array().tolist())
+            log["commands"].append([float(res.v), float(res.omega)])
+            log["clipped"].append(bool(res.clipped))
+            log["min_dist_agents_m"].append(float(res.min_dist_agents_m))
+            log["min_dist_obstacles_m"].append(float(res.min_dist_obstacles_m))
+            for ev in res.contact_onsets:
+                open_contacts[(ev.kind, int(ev.agent_id))] = len(contacts)
+                contacts.append(ContactRecord(float(ev.time_s), ev.kind, int(ev.agent_id), str(ev.agent_class),
+                                              float(ev.robot_speed_mps), float(ev.relative_bearing_rad), bool(ev.at_fault)))
+            for ev in res.contact_ends:
+                i = open_contacts.pop((ev.kind, int(ev.agent_id)), None)
+                if i is not None:
+                    contacts[i] = replace(contacts[i], end_s=float(ev.time_s))
+            if renderer is not None:
+                frames.append(renderer.draw(world, forecast))
+            if np.hypot(*(world.robot.position - np.asarray(scenario.goal))) <= scenario.goal_tolerance_m:
+                terminated = True
+                break
+            if scenario.end_on_collision and contacts:
+                break
+    except ForecasterError as exc:
+        return EpisodeRecord(status="failed", reason=str(exc), **base)
+    except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
+        tb = traceback.extract_tb(exc.__traceback__)[-1]
+        return EpisodeRecord(status="failed", reason=f"{type(exc).__name__}: {exc} ({Path(tb.filename).name}:{tb.lineno})", **base)
+    stats = getattr(controller, "stats", None)
+    fallbacks = int(stats.get("fallbacks", 0)) if isinstance(stats, dict) else 0
+    if renderer is not None and frames:
+        from testbed.video import write_mp4
+
+        write_mp4(frames, config.video_path, fps=1.0 / scenario.dt_s)
+    return EpisodeRecord(status="ok", contacts=contacts, fallback_steps=fallbacks, terminated=terminated,
+                         truncated=not terminated, **base, **log)
+
+
+def _issue_forecast(world, forecaster: Forecaster, ctx, config: EpisodeConfig, log: dict) -> tuple[Forecast, float]:
+    """Forecast the agents near the robot; score it against their logged futures (complete ones)."""
+    snap = world.agents_now()
+    if len(snap.ids) == 0:
+        return Forecast.empty(), 0.0
+    dist = np.linalg.norm(snap.positions - world.robot.position, axis=1)
+    order = np.argsort(dist, kind="stable")
+    order = order[dist[order] <= config.forecast_radius_m][: config.max_forecast_agents]
+    if order.size == 0:
+        return Forecast.empty(), 0.0
+    ids = snap.ids[order]
+    hist = world.histories(ids)
+    future = world.logged_future(ids)
+    if hasattr(forecaster, "set_future"):
+        forecaster.set_future(future)
+    t0 = time.perf_counter()
+    pred = safe_predict(forecaster, hist, ctx)
+    ms = (time.perf_counter() - t0) * 1000.0
+    complete = np.isfinite(future).all(axis=(1, 2))
+    if complete.any():
+        e = per_sample_errors(pred.trajectories[complete], future[complete])
+        log["forecast_min_ade_m"].extend(e.min_ade.tolist())
+        log["forecast_min_fde_m"].extend(e.min_fde.tolist())
+    return _forecast_from(pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order]), ms
+
+
+def scenario_meta(scenario: Scenario) -> dict:
+    d = asdict(scenario)
+    d["controller_options"] = [list(kv) for kv in scenario.controller_options]
+    return d

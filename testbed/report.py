@@ -1,0 +1,172 @@
+"""Run-folder outputs: summary.json/.csv/.md (the side-by-side table) and PNG plots, rebuilt from episodes.jsonl."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from testbed.metrics import Aggregate, aggregate, spearman
+from testbed.record import EpisodeRecord
+from testbed.results import read_records
+
+# (column title, metric, format) of the side-by-side table, after the open-loop columns.
+TABLE_METRICS = (
+    ("success", "success", "{:.2f}"), ("collision", "collision", "{:.2f}"), ("at-fault", "at_fault", "{:.2f}"),
+    ("min dist m", "min_distance_m", "{:.2f}"), ("intrusion", "intrusion_time", "{:.3f}"),
+    ("time to goal s", "time_to_goal_s", "{:.1f}"), ("path ratio", "path_ratio", "{:.2f}"),
+    ("jerk m/s³", "mean_abs_jerk", "{:.2f}"), ("freeze s", "freeze_time_s", "{:.1f}"),
+    ("fc p50 ms", "forecaster_p50_ms", "{:.2f}"), ("MPC p50 ms", "controller_p50_ms", "{:.1f}"),
+    ("MPC p95 ms", "controller_p95_ms", "{:.1f}"),
+)
+PLOT_METRICS = ("success", "collision", "at_fault", "min_distance_m", "intrusion_time", "time_to_goal_s",
+                "path_ratio", "freeze_time_s")
+
+
+def _fmt(value: float, fmt: str) -> str:
+    return "–" if value is None or (isinstance(value, float) and not math.isfinite(value)) else fmt.format(value)
+
+
+def _ci(a: Aggregate, fmt: str) -> str:
+    if a.n == 0 or not math.isfinite(a.mean):
+        return "–"
+    return f"{_fmt(a.mean, fmt)} [{_fmt(a.lo, fmt)}, {_fmt(a.hi, fmt)}]"
+
+
+def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: bool = True) -> dict:
+    """Aggregate per forecaster; write summary.json/.csv/.md and plots; return the summary."""
+    from testbed.openloop import trajnet_test_scores
+
+    run_dir = Path(run_dir)
+    records = read_records(run_dir)
+    if not records:
+        raise FileNotFoundError(f"{run_dir}/episodes.jsonl has no episodes")
+    by_fc: dict[str, list[EpisodeRecord]] = defaultdict(list)
+    for r in records:
+        by_fc[r.meta.get("forecaster", "?")].append(r)
+    rows = {}
+    for fc, recs in sorted(by_fc.items(), key=lambda kv: _order(kv[0])):
+        failures = Counter(r.reason.split(":")[0] if r.reason else "?" for r in recs if not r.ok)
+        agg = aggregate(recs)
+        rows[fc] = {
+            "episodes": len(recs), "ok": sum(r.ok for r in recs), "failed": sum(not r.ok for r in recs),
+            "failure_reasons": dict(failures),
+            "failure_examples": sorted({r.reason for r in recs if not r.ok})[:5],
+            "trajnet_test": trajnet_test_scores(fc, data) if trajnet else None,
+            "metrics": {k: vars(v) for k, v in agg.items()},
+        }
+    metas = [r.meta for r in records]
+    summary = {
+        "run_dir": str(run_dir),
+        "loopcast_version": metas[0].get("loopcast_version"),
+        "scenario_files": sorted({(m.get("scenario_file"), m.get("scenario_hash")) for m in metas if m.get("scenario_file")}),
+        "forecasters": {fc: {"checkpoint": next((m.get("forecaster_checkpoint") for m in (r.meta for r in recs)), None)}
+                        for fc, recs in by_fc.items()},
+        "seeds": sorted({m.get("seed") for m in metas if m.get("seed") is not None}),
+        "scenes": sorted({m.get("scene_id") for m in metas if m.get("scene_id")}),
+        "identical_episodes": _same_scenarios(by_fc),
+        "rows": rows,
+    }
+    summary["spearman_minade_vs_atfault"] = _spearman(rows)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    _write_csv(run_dir / "summary.csv", rows)
+    (run_dir / "summary.md").write_text(markdown_table(summary) + "\n")
+    plot_run(run_dir, summary)
+    return summary
+
+
+def _order(name: str) -> tuple[int, str]:
+    known = ["static", "cv", "cv-noise", "p2t", "oracle"]
+    return (known.index(name) if name in known else len(known) - 0.5, name)
+
+
+def _same_scenarios(by_fc: dict[str, list[EpisodeRecord]]) -> bool:
+    sets = [{r.key.split("/")[1] + "/" + r.key.split("/")[-1] for r in recs} for recs in by_fc.values()]
+    return all(s == sets[0] for s in sets)
+
+
+def _spearman(rows: dict) -> dict:
+    names = [fc for fc, r in rows.items() if r["trajnet_test"] is not None]
+    ade = np.array([rows[fc]["trajnet_test"]["min_ade_px"] for fc in names])
+    fault = np.array([rows[fc]["metrics"]["at_fault"]["mean"] for fc in names])
+    ep_ade = np.array([rows[fc]["metrics"]["episode_min_ade_m"]["mean"] for fc in rows])
+    ep_fault = np.array([rows[fc]["metrics"]["at_fault"]["mean"] for fc in rows])
+    return {"trajnet_minade_px": spearman(ade, fault), "episode_minade_m": spearman(ep_ade, ep_fault),
+            "forecasters": names}
+
+
+def markdown_table(summary: dict) -> str:
+    head = ["forecaster", "episodes ok/failed", "TrajNet minADE/minFDE px", "episode minADE/minFDE m"] + [t for t, _, _ in TABLE_METRICS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for fc, row in summary["rows"].items():
+        m = {k: Aggregate(**v) for k, v in row["metrics"].items()}
+        tj = row["trajnet_test"]
+        tj_s = f"{tj['min_ade_px']:.2f} / {tj['min_fde_px']:.2f} (K={tj['k']})" if tj else "–"
+        ep_s = f"{_fmt(m['episode_min_ade_m'].mean, '{:.2f}')} / {_fmt(m['episode_min_fde_m'].mean, '{:.2f}')}"
+        cells = [fc, f"{row['ok']}/{row['failed']}", tj_s, ep_s]
+        for _, key, fmt in TABLE_METRICS:
+            cells.append(_ci(m[key], fmt) if key in ("success", "collision", "at_fault", "min_distance_m") else _fmt(m[key].mean, fmt))
+        lines.append("| " + " | ".join(cells) + " |")
+    sp = summary.get("spearman_minade_vs_atfault", {})
+    lines.append("")
+    lines.append(f"Spearman rank correlation, TrajNet test minADE vs at-fault collision rate across forecasters: "
+                 f"{_fmt(sp.get('trajnet_minade_px'), '{:+.2f}')}; in-episode minADE vs at-fault: {_fmt(sp.get('episode_minade_m'), '{:+.2f}')}.")
+    lines.append("Rates are means over ok episodes with 95% bootstrap CIs in brackets; "
+                 f"identical episodes for every forecaster: {summary.get('identical_episodes')}.")
+    fails = {fc: r["failure_examples"] for fc, r in summary["rows"].items() if r["failed"]}
+    if fails:
+        lines.append("Failures: " + "; ".join(f"{fc}: {', '.join(ex)}" for fc, ex in fails.items()))
+    return "\n".join(lines)
+
+
+def _write_csv(path: Path, rows: dict) -> None:
+    metrics = sorted(next(iter(rows.values()))["metrics"])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["forecaster", "episodes", "ok", "failed", "trajnet_min_ade_px", "trajnet_min_fde_px"]
+                   + [f"{m}{s}" for m in metrics for s in ("", "_lo", "_hi")])
+        for fc, row in rows.items():
+            tj = row["trajnet_test"] or {}
+            w.writerow([fc, row["episodes"], row["ok"], row["failed"], tj.get("min_ade_px"), tj.get("min_fde_px")]
+                       + [row["metrics"][m][s] for m in metrics for s in ("mean", "lo", "hi")])
+
+
+def plot_run(run_dir: Path, summary: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary["rows"]
+    names = list(rows)
+    fig, axes = plt.subplots(2, 4, figsize=(16, 7))
+    for ax, metric in zip(axes.flat, PLOT_METRICS):
+        a = [rows[n]["metrics"][metric] for n in names]
+        mean = np.array([x["mean"] for x in a], float)
+        err = np.array([[x["mean"] - x["lo"], x["hi"] - x["mean"]] for x in a], float).T
+        ax.bar(names, np.nan_to_num(mean), yerr=np.nan_to_num(err), capsize=4, color="tab:blue", alpha=0.8)
+        ax.set_title(metric)
+        ax.tick_params(axis="x", rotation=30)
+    fig.suptitle("closed-loop metrics by forecaster (mean, 95% bootstrap CI)")
+    fig.tight_layout()
+    fig.savefig(run_dir / "metrics_by_forecaster.png", dpi=90)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for n in names:
+        tj = rows[n]["trajnet_test"]
+        if tj is None:
+            continue
+        fa = rows[n]["metrics"]["at_fault"]
+        ax.errorbar(tj["min_ade_px"], fa["mean"], yerr=[[fa["mean"] - fa["lo"]], [fa["hi"] - fa["mean"]]], fmt="o", capsize=4)
+        ax.annotate(n, (tj["min_ade_px"], fa["mean"]), textcoords="offset points", xytext=(5, 5))
+    rho = summary["spearman_minade_vs_atfault"]["trajnet_minade_px"]
+    ax.set_xlabel("TrajNet test minADE (px, K=20)")
+    ax.set_ylabel("at-fault collision rate")
+    ax.set_title(f"open-loop accuracy vs closed-loop safety (Spearman ρ = {_fmt(rho, '{:+.2f}')})")
+    fig.tight_layout()
+    fig.savefig(run_dir / "openloop_vs_atfault.png", dpi=90)
+    plt.close(fig)

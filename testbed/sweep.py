@@ -1,0 +1,117 @@
+"""Many episodes: scenario file × forecasters × controller, run on a local process pool.
+
+Forecasters and controllers load once per worker (the MPC's CasADi problem is built once),
+results stream back and are appended to ``episodes.jsonl`` as they finish; a rerun resumes.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable
+
+from testbed.episode import EpisodeConfig, episode_key, run_episode, scenario_meta
+from testbed.record import EpisodeRecord
+from testbed.results import append_record, finished_keys
+from testbed.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode to run. Attributes: key, scenario, forecaster and controller specs, scenario_file + hash, config."""
+
+    key: str
+    scenario: Scenario
+    forecaster: str
+    controller: str
+    scenario_file: str
+    scenario_hash: str
+    config: EpisodeConfig = field(default_factory=EpisodeConfig)
+
+
+def expand(scenario_file: str, scenario_hash: str, scenarios: Iterable[Scenario], forecasters: Iterable[str],
+           controller: str | None = None, config: EpisodeConfig = EpisodeConfig()) -> list[EpisodeTask]:
+    """Every forecaster runs the identical scenarios (same starts, goals, seeds, windows)."""
+    tasks = []
+    for fc in forecasters:
+        for s in scenarios:
+            ctrl = controller or s.controller
+            tasks.append(EpisodeTask(episode_key(scenario_file, s, fc, ctrl), s, fc, ctrl, scenario_file, scenario_hash, config))
+    return tasks
+
+
+_WORKER_CACHE: dict = {}
+
+
+def _forecaster(name: str):
+    from forecaster.evaluate import build_forecaster
+
+    if ("f", name) not in _WORKER_CACHE:
+        _WORKER_CACHE[("f", name)] = build_forecaster(name, k=20)
+    return _WORKER_CACHE[("f", name)]
+
+
+def _controller(name: str, options: tuple):
+    from testbed.control import load_controller
+
+    key = ("c", name, options)
+    if key not in _WORKER_CACHE:
+        _WORKER_CACHE[key] = load_controller(name, **dict(options))
+    return _WORKER_CACHE[key]
+
+
+def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
+    """Run one task in this process (loads the forecaster/controller once per process)."""
+    from forecaster import __version__
+
+    meta = {"loopcast_version": __version__, "scenario_file": task.scenario_file, "scenario_hash": task.scenario_hash,
+            "forecaster": task.forecaster, "controller": task.controller, "seed": task.scenario.seed,
+            "scene_id": task.scenario.scene_id, "scenario": scenario_meta(task.scenario)}
+    base = dict(key=task.key, meta=meta, dt_s=task.scenario.dt_s, goal=tuple(task.scenario.goal),
+                duration_s=task.scenario.duration_s)
+    try:
+        fc = _forecaster(task.forecaster)
+        meta["forecaster_checkpoint"] = getattr(fc, "checkpoint_hash", None)
+    except Exception as exc:  # noqa: BLE001 - a bad forecaster fails its episodes, the sweep goes on
+        return EpisodeRecord(status="failed", reason=f"forecaster {task.forecaster!r} failed to load: {exc}", **base)
+    try:
+        ctrl = _controller(task.controller, task.scenario.controller_options)
+    except Exception as exc:  # noqa: BLE001
+        return EpisodeRecord(status="failed", reason=f"controller {task.controller!r} failed to load: {exc}", **base)
+    return run_episode(task.scenario, fc, ctrl, task.key, data, task.config, meta)
+
+
+def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, data: str | None = None,
+              progress: bool = True, retry_failed: bool = False) -> int:
+    """Run every task not yet in ``run_dir``; returns how many episodes ran now."""
+    run_dir = Path(run_dir)
+    done = finished_keys(run_dir, retry_failed)
+    todo = [t for t in tasks if t.key not in done]
+    bar = _progress(len(tasks), len(tasks) - len(todo), progress)
+    if workers <= 1:
+        for t in todo:
+            append_record(run_dir, run_task(t, data))
+            bar.update(1)
+    else:
+        with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(run_task, t, data): t for t in todo}
+            for fut in cf.as_completed(futures):
+                t = futures[fut]
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a dead worker fails its episode only
+                    rec = EpisodeRecord(key=t.key, meta={"forecaster": t.forecaster, "controller": t.controller},
+                                        status="failed", reason=f"worker died: {type(exc).__name__}: {exc}")
+                append_record(run_dir, rec)
+                bar.update(1)
+    bar.close()
+    return len(todo)
+
+
+def _progress(total: int, initial: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc="episodes", unit="ep", disable=not enabled, file=sys.stderr)
