@@ -1,0 +1,49 @@
+"""Scenario scripts: loading, option passing, and errors that name file and line."""
+
+from pathlib import Path
+
+import pytest
+
+from testbed.scenario import Scenario
+from testbed.scenario_file import ScenarioFileError, load_scenarios
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+def test_circle_crossing_loads_with_options():
+    s = load_scenarios(SCENARIOS / "circle_crossing.py", episodes=3, seed=5, scenes=None)
+    assert [x.name for x in s] == ["circle_000", "circle_001", "circle_002"]
+    assert s[0].seed == 5 and s[0].agent_source == "synthetic"
+
+
+def test_import_error_names_file_and_line(tmp_path):
+    p = tmp_path / "bad.py"
+    p.write_text("import math\n\nx = 1 / 0\n")
+    with pytest.raises(ScenarioFileError, match=r"bad.py:3: scenario file failed to import: ZeroDivisionError"):
+        load_scenarios(p)
+    p.write_text("def scenarios(:\n")
+    with pytest.raises(ScenarioFileError, match=r"bad.py:1: .*SyntaxError"):
+        load_scenarios(p)
+
+
+def test_bad_contents(tmp_path):
+    p = tmp_path / "s.py"
+    p.write_text("x = 1\n")
+    with pytest.raises(ScenarioFileError, match="defines no scenarios"):
+        load_scenarios(p)
+    p.write_text("def scenarios():\n    return [1]\n")
+    with pytest.raises(ScenarioFileError, match="item 0 is int"):
+        load_scenarios(p)
+    p.write_text("def scenarios():\n    return []\n")
+    with pytest.raises(ScenarioFileError, match="returned no scenario"):
+        load_scenarios(p)
+    p.write_text("def scenarios():\n    return []\n")
+    with pytest.raises(ScenarioFileError, match=r"does not accept option\(s\) \['episodes'\]"):
+        load_scenarios(p, episodes=3)
+
+
+def test_scenario_field_validation():
+    with pytest.raises(ValueError, match="crowd_mode 'chaos'"):
+        Scenario(name="x", scene_id="quad_0", crowd_mode="chaos")
+    with pytest.raises(ValueError, match="duration_s must be > 0"):
+        Scenario(name="x", scene_id="quad_0", duration_s=0)
