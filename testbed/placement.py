@@ -51,10 +51,13 @@ def crossings(scene: Scene, scene_id: str, data, n: int, duration_s: float, seed
     mpp = scene.meters_per_pixel
     tracks = resample(ann, 0.4)
     pos = tracks.positions_px * mpp
+    first_s = float(ann.frame.min()) / 30.0
+    first_s = float(np.ceil(first_s / 0.4) * 0.4)  # on the 0.4 s grid, inside the annotated span
     last_s = float(tracks.times_s[-1])
-    if last_s < duration_s:
-        raise ValueError(f"scene {scene_id}: the recording lasts {last_s:.1f} s, shorter than the episode duration {duration_s} s")
-    starts = np.linspace(0.0, last_s - duration_s, n_start_times) if n_start_times > 1 else np.array([0.0])
+    if last_s - first_s < duration_s:
+        raise ValueError(f"scene {scene_id}: the recording spans {first_s:.1f}-{last_s:.1f} s, shorter than the episode duration {duration_s} s")
+    starts = np.linspace(first_s, last_s - duration_s, n_start_times) if n_start_times > 1 else np.array([first_s])
+    starts = np.floor(starts / 0.4 + 1e-9) * 0.4
     rng = np.random.default_rng(seed)
     out: list[Crossing] = []
     for j in range(n):

@@ -31,8 +31,8 @@ class RobotLimits:
         for name in ("radius_m", "v_max_mps", "omega_max_radps", "accel_max_mps2", "alpha_max_radps2"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"RobotLimits.{name} must be > 0, got {getattr(self, name)}")
-        if not 0 <= self.v_min_mps <= self.v_max_mps and not self.v_min_mps < 0:
-            raise ValueError(f"RobotLimits.v_min_mps must be <= v_max_mps, got {self.v_min_mps}")
+        if not self.v_min_mps <= self.v_max_mps:
+            raise ValueError(f"RobotLimits.v_min_mps must be <= v_max_mps={self.v_max_mps}, got {self.v_min_mps}")
 
 
 @dataclass(frozen=True)

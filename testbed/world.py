@@ -1,0 +1,464 @@
+"""The pymunk world of one episode: the robot, the crowd's discs, the static obstacles, and contact events.
+
+Everything in the space is kinematic and every shape is a sensor: bodies move exactly where
+the unicycle model and the crowd put them (velocity = (next − current) / dt, never written
+positions), and pymunk only reports contacts (``begin`` / ``separate`` handlers), it never
+pushes anything. In pymunk 7 (Munk2D) kinematic–kinematic and kinematic–static sensor pairs
+do fire these handlers (tests/testbed/test_world_contacts.py checks onsets against analytic
+times). Shape filters let only robot–agent and robot–obstacle pairs reach the narrow phase.
+
+Collisions are found at the positions at the end of each step, so an onset is reported at
+the first step end at which the discs overlap: at most one step after the analytic time.
+Obstacles are the scene's polygons as boundary segments; the robot's centre inside an
+obstacle (the scene's mask) also counts as contact, so a contact cannot end by driving
+through a wall. All obstacles together are one contact partner (``agent_id`` −1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import pymunk
+
+from testbed.control.base import ControlObservation
+from testbed.crowd import AgentSnapshot, Crowd
+from testbed.robot import RobotState, clip_command, step_unicycle
+from testbed.scenario import Scenario
+from testbed.scene import Scene
+
+ROBOT_TYPE, AGENT_TYPE, OBSTACLE_TYPE = 1, 2, 3  # pymunk collision types
+CAT_ROBOT, CAT_AGENT, CAT_OBSTACLE = 0b001, 0b010, 0b100  # shape-filter categories
+AT_FAULT_SPEED_MPS = 0.1  # DESIGN.md: at-fault needs the robot faster than this, moving towards the partner
+OBSTACLE_KEY = ("obstacle", -1)
+
+
+@dataclass(frozen=True)
+class ContactEvent:
+    """A contact onset or end.
+
+    Attributes:
+        time_s: episode time of the step end at which it was detected.
+        kind: ``agent`` or ``obstacle``.
+        agent_id: the agent's track id, −1 for obstacles.
+        agent_class: the agent's class (``Pedestrian``, ``Biker``, ...) or ``obstacle``.
+        robot_speed_mps: |v| of the robot over the step.
+        relative_bearing_rad: direction of the partner (agent centre / nearest obstacle point) in the
+            robot frame, in (−π, π], 0 = straight ahead.
+        at_fault: robot faster than 0.1 m/s with a velocity component towards the partner at onset
+            (an end event repeats its onset's flag).
+        phase: ``onset`` or ``end``.
+        obstacle_index: index into ``scene.obstacles`` of the polygon touched (−1 for agents or unknown).
+        onset_time_s: time of the onset (equal to ``time_s`` for onsets).
+    """
+
+    time_s: float
+    kind: str
+    agent_id: int
+    agent_class: str
+    robot_speed_mps: float
+    relative_bearing_rad: float
+    at_fault: bool
+    phase: str = "onset"
+    obstacle_index: int = -1
+    onset_time_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one ``World.step`` did.
+
+    Attributes:
+        time_s: episode time after the step; step_index: steps done so far.
+        v, omega: the command actually applied (after clip_command); requested_v, requested_omega: as asked.
+        clipped: whether the limits changed the command.
+        contact_onsets, contact_ends: events detected in this step.
+        min_dist_agents_m: surface distance (radii subtracted) to the nearest agent, inf if none.
+        min_dist_obstacles_m: surface distance to the nearest obstacle (negative inside), inf if none.
+        nearest_agent_id: id of that agent, −1 if none.
+        in_contact: any contact active after the step.
+    """
+
+    time_s: float
+    step_index: int
+    v: float
+    omega: float
+    requested_v: float
+    requested_omega: float
+    clipped: bool
+    contact_onsets: tuple[ContactEvent, ...]
+    contact_ends: tuple[ContactEvent, ...]
+    min_dist_agents_m: float
+    min_dist_obstacles_m: float
+    nearest_agent_id: int
+    in_contact: bool
+
+    @property
+    def command(self) -> tuple[float, float]:
+        return self.v, self.omega
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+class WorldLog:
+    """Per-step record of an episode (row 0 of the per-state lists is the start), for offline metrics.
+
+    ``to_dict()`` is JSON-serialisable (inf distances become None); ``from_dict`` reverses it.
+    """
+
+    STATE_KEYS = ("times_s", "robot", "min_dist_agents_m", "min_dist_obstacles_m", "nearest_agent_id", "num_agents")
+    STEP_KEYS = ("commands", "requested", "clipped")
+
+    def __init__(self, meta: dict[str, Any]) -> None:
+        self.meta = meta
+        self.rows: dict[str, list] = {k: [] for k in self.STATE_KEYS + self.STEP_KEYS}
+        self.contacts: list[dict[str, Any]] = []
+
+    def record_state(self, time_s: float, robot: RobotState, d_agents: float, d_obstacles: float, nearest: int, n: int) -> None:
+        for k, v in zip(self.STATE_KEYS, (float(time_s), robot.as_array().tolist(), d_agents, d_obstacles, int(nearest), int(n))):
+            self.rows[k].append(v)
+
+    def record_step(self, res: StepResult) -> None:
+        self.rows["commands"].append([res.v, res.omega])
+        self.rows["requested"].append([res.requested_v, res.requested_omega])
+        self.rows["clipped"].append(bool(res.clipped))
+        self.contacts.extend(ev.to_dict() for ev in res.contact_onsets + res.contact_ends)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"meta": dict(self.meta), "contacts": [dict(c) for c in self.contacts]}
+        for k, v in self.rows.items():
+            if k.startswith("min_dist"):
+                out[k] = [_finite_or_none(x) for x in v]
+            else:
+                out[k] = [list(x) if isinstance(x, list) else x for x in v]
+        return out
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> dict[str, Any]:
+        """Plain arrays back from ``to_dict()`` (None distances become inf)."""
+        out = {k: d[k] for k in ("meta", "contacts")}
+        for k in WorldLog.STATE_KEYS + WorldLog.STEP_KEYS:
+            vals = d[k]
+            out[k] = np.array([np.inf if x is None else x for x in vals], float) if k.startswith("min_dist") else np.asarray(vals)
+        return out
+
+
+def _wrap(a: float) -> float:
+    return float(math.atan2(math.sin(a), math.cos(a)))
+
+
+def _sample(arr: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Linear interpolation of arr [N, T, 2] at fractional indices f [S] -> [N, S, 2]; NaN outside."""
+    n, t = arr.shape[:2]
+    lo = np.floor(f + 1e-9).astype(int)
+    w = f - lo
+    w[np.abs(w) < 1e-9] = 0.0
+    ok = (lo >= 0) & (lo < t) & ((w == 0) | (lo + 1 < t))
+    a = arr[:, np.clip(lo, 0, t - 1)]
+    b = arr[:, np.clip(lo + 1, 0, t - 1)]
+    wb = w[None, :, None]
+    out = np.where(wb == 0, a, a * (1 - wb) + b * wb)
+    out[:, ~ok] = np.nan
+    return out
+
+
+class World:
+    """One episode's simulation: ``step(v, ω)`` advances robot and crowd by ``scenario.dt_s``.
+
+    Build it with ``make_world(scenario, data)`` (testbed.crowd); this constructor takes a
+    ready scene and crowd (tests use it with scripted tracks). Raises ValueError for a robot
+    start inside an obstacle or an agent, or a goal off the walkable area.
+    """
+
+    def __init__(self, scenario: Scenario, scene: Scene, crowd: Crowd) -> None:
+        self.scenario, self.scene, self.crowd = scenario, scene, crowd
+        self.dt_s = float(scenario.dt_s)
+        self.num_steps = int(math.ceil(scenario.duration_s / self.dt_s - 1e-9))
+        self.robot = RobotState(*map(float, scenario.robot_start))
+        self.step_index = 0
+        self.clipped_count = 0
+        self._radius = float(scenario.robot.radius_m)
+        self._k0 = int(crowd.history_steps)
+        self._rows = {int(i): r for r, i in enumerate(crowd.ids)}
+        self._trace = np.full((len(crowd.ids), self._k0 + self.num_steps + 1, 2), np.nan)
+        if self._k0:
+            self._trace[:, : self._k0] = crowd.history_prefix()
+        self._trace[:, self._k0] = crowd.positions
+        self._vel = np.where(np.isfinite(crowd.positions), crowd.velocities, np.nan)
+        self._build_space()
+        self._validate()
+        self._active: set[tuple[str, int]] = set()
+        self._open: dict[tuple[str, int], ContactEvent] = {}
+        self._last = self._distances()
+        self.log = WorldLog({"scenario": scenario.name, "scene_id": scene.scene_id, "dt_s": self.dt_s,
+                             "robot_radius_m": self._radius, "goal": [float(g) for g in scenario.goal],
+                             "crowd_mode": scenario.crowd_mode, "agent_source": scenario.agent_source, "seed": scenario.seed})
+        self.log.record_state(0.0, self.robot, self._last[0], self._last[2], self._last[1], int(crowd.present.sum()))
+
+    # ----- pymunk -------------------------------------------------------------------------
+    def _build_space(self) -> None:
+        self.space = space = pymunk.Space()
+        self._touch: dict[tuple[str, int], int] = {}
+        self._key: dict[pymunk.Shape, tuple[str, int]] = {}
+        self._bodies: dict[int, tuple[pymunk.Body, pymunk.Shape]] = {}
+        self._robot_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        self._robot_body.position = (self.robot.x_m, self.robot.y_m)
+        self._robot_shape = pymunk.Circle(self._robot_body, self._radius)
+        self._setup(self._robot_shape, ROBOT_TYPE, CAT_ROBOT, CAT_AGENT | CAT_OBSTACLE)
+        space.add(self._robot_body, self._robot_shape)
+        for i, poly in enumerate(self.scene.obstacles):
+            p = np.asarray(poly, float)
+            for a, b in zip(p, np.roll(p, -1, axis=0)):
+                seg = pymunk.Segment(space.static_body, tuple(a), tuple(b), 0.0)
+                self._setup(seg, OBSTACLE_TYPE, CAT_OBSTACLE, CAT_ROBOT)
+                self._key[seg] = ("obstacle", i)
+                space.add(seg)
+        self._query = pymunk.ShapeFilter(categories=CAT_ROBOT, mask=CAT_OBSTACLE)
+        self._query_radius_m = float(np.hypot(self.scene.width_m, self.scene.height_m)) + 1e3
+        for other in (AGENT_TYPE, OBSTACLE_TYPE):
+            space.on_collision(ROBOT_TYPE, other, begin=self._on_begin, separate=self._on_separate)
+        for row in np.flatnonzero(self.crowd.present):
+            self._add_agent(int(row), self.crowd.positions[row])
+
+    @staticmethod
+    def _setup(shape: pymunk.Shape, ctype: int, cat: int, mask: int) -> None:
+        shape.sensor = True
+        shape.collision_type = ctype
+        shape.filter = pymunk.ShapeFilter(categories=cat, mask=mask)
+
+    def _partner(self, arb: pymunk.Arbiter) -> tuple[str, int] | None:
+        a, b = arb.shapes
+        return self._key.get(b if a is self._robot_shape else a)
+
+    def _on_begin(self, arb: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
+        key = self._partner(arb)
+        if key is not None:
+            self._touch[key] = self._touch.get(key, 0) + 1
+
+    def _on_separate(self, arb: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
+        key = self._partner(arb)
+        if key is not None and key in self._touch:
+            self._touch[key] -= 1
+            if self._touch[key] <= 0:
+                del self._touch[key]
+
+    def _add_agent(self, row: int, xy: np.ndarray) -> None:
+        body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        body.position = (float(xy[0]), float(xy[1]))  # a new body is placed once, then only driven by velocity
+        shape = pymunk.Circle(body, float(self.crowd.radius_m[row]))
+        self._setup(shape, AGENT_TYPE, CAT_AGENT, CAT_ROBOT)
+        self._key[shape] = ("agent", row)
+        self._bodies[row] = (body, shape)
+        self.space.add(body, shape)
+
+    def _remove_agent(self, row: int) -> None:
+        body, shape = self._bodies.pop(row)
+        self.space.remove(shape, body)  # fires separate if it was touching the robot
+        del self._key[shape]
+
+    def body_positions(self) -> dict[int, np.ndarray]:
+        """Agent id -> position of its pymunk body (for checks that the physics matches the crowd)."""
+        return {int(self.crowd.ids[r]): np.array(b.position) for r, (b, _) in self._bodies.items()}
+
+    # ----- validation ----------------------------------------------------------------------
+    def _validate(self) -> None:
+        sc, scene = self.scenario, self.scene
+        start = np.array(sc.robot_start[:2], float)
+        where = f"scene {scene.scene_id!r} ({scene.width_m:.1f} x {scene.height_m:.1f} m)"
+        if not bool(scene.is_walkable(start)):
+            raise ValueError(f"Scenario {sc.name!r}: robot_start {tuple(sc.robot_start)} is inside an obstacle or off the "
+                             f"walkable area of {where}; expected a walkable point")
+        d_ob = self._obstacle_distance(start)[0]
+        if d_ob < 0:
+            raise ValueError(f"Scenario {sc.name!r}: robot_start {tuple(sc.robot_start)} puts the robot disc (radius "
+                             f"{self._radius} m) inside an obstacle of {where} (surface distance {d_ob:.2f} m); expected "
+                             f"a start at least robot.radius_m from every obstacle")
+        if not bool(scene.is_walkable(np.array(sc.goal, float))):
+            raise ValueError(f"Scenario {sc.name!r}: goal {tuple(sc.goal)} is off the walkable area of {where}; "
+                             f"expected a walkable point")
+        present = np.flatnonzero(self.crowd.present)
+        if present.size:
+            gap = np.linalg.norm(self.crowd.positions[present] - start, axis=1) - self.crowd.radius_m[present] - self._radius
+            j = int(np.argmin(gap))
+            if gap[j] < 0:
+                r = present[j]
+                raise ValueError(f"Scenario {sc.name!r}: robot_start {tuple(sc.robot_start)} overlaps agent "
+                                 f"{int(self.crowd.ids[r])} ({self.crowd.classes[r]}) at start_s={sc.start_s} (surface "
+                                 f"distance {gap[j]:.2f} m); expected a start clear of every agent")
+
+    # ----- geometry ------------------------------------------------------------------------
+    def _inside_obstacle(self, xy: np.ndarray) -> bool:
+        h, w = self.scene.shape_px
+        px = np.floor(self.scene.to_pixels(xy)).astype(int)
+        return bool(0 <= px[0] < w and 0 <= px[1] < h and not self.scene.walkable[px[1], px[0]])
+
+    def _obstacle_distance(self, xy: np.ndarray) -> tuple[float, np.ndarray | None, int]:
+        """(signed surface distance of the robot disc at xy, nearest obstacle point, polygon index)."""
+        if not self.scene.obstacles:
+            return math.inf, None, -1
+        q = self.space.point_query_nearest((float(xy[0]), float(xy[1])), self._query_radius_m, self._query)
+        if q is None:
+            return math.inf, None, -1
+        d = -q.distance if self._inside_obstacle(xy) else q.distance
+        return float(d - self._radius), np.array(q.point), self._key.get(q.shape, OBSTACLE_KEY)[1]
+
+    def _distances(self) -> tuple[float, int, float]:
+        pos = self.robot.position
+        present = np.flatnonzero(self.crowd.present)
+        d_ag, nearest = math.inf, -1
+        if present.size:
+            gap = np.linalg.norm(self.crowd.positions[present] - pos, axis=1) - self.crowd.radius_m[present] - self._radius
+            j = int(np.argmin(gap))
+            d_ag, nearest = float(gap[j]), int(self.crowd.ids[present[j]])
+        return d_ag, nearest, self._obstacle_distance(pos)[0]
+
+    def surface_distances(self) -> tuple[float, float]:
+        """(nearest agent, nearest obstacle) surface distance now, inf when there is none."""
+        return self._last[0], self._last[2]
+
+    # ----- stepping ------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return round(self.step_index * self.dt_s, 9)
+
+    @property
+    def done(self) -> bool:
+        return self.step_index >= self.num_steps
+
+    @property
+    def goal_distance_m(self) -> float:
+        return float(np.hypot(*(self.robot.position - np.asarray(self.scenario.goal, float))))
+
+    @property
+    def reached_goal(self) -> bool:
+        return self.goal_distance_m <= self.scenario.goal_tolerance_m
+
+    def step(self, v: float, omega: float) -> StepResult:
+        """Clip and apply (v, ω) for one step, move the crowd, run pymunk, report contacts and distances."""
+        if self.done:
+            raise RuntimeError(f"Scenario {self.scenario.name!r}: the episode is over after {self.num_steps} steps "
+                               f"({self.scenario.duration_s} s)")
+        dt = self.dt_s
+        prev = self.robot
+        vc, wc, clipped = clip_command(self.scenario.robot, prev, float(v), float(omega), dt)
+        nxt = step_unicycle(prev, vc, wc, dt)
+        before = self.crowd.present.copy()
+        old = self.crowd.positions.copy()
+        heading = np.array([math.cos(prev.theta_rad), math.sin(prev.theta_rad)])
+        self.crowd.advance(prev.position, self._radius, prev.v_mps * heading)
+        pos, after = self.crowd.positions, self.crowd.present
+        for row in np.flatnonzero(before & ~after):
+            self._remove_agent(int(row))
+        for row in np.flatnonzero(~before & after):
+            self._add_agent(int(row), pos[row])
+        for row in np.flatnonzero(before & after):
+            body = self._bodies[int(row)][0]
+            bx, by = body.position
+            body.velocity = ((pos[row, 0] - bx) / dt, (pos[row, 1] - by) / dt)
+        rx, ry = self._robot_body.position
+        self._robot_body.velocity = ((nxt.x_m - rx) / dt, (nxt.y_m - ry) / dt)
+        self.space.step(dt)
+        self.robot = nxt
+        self.step_index += 1
+        self.clipped_count += int(clipped)
+        self._trace[:, self._k0 + self.step_index] = pos
+        self._vel = np.where((before & after)[:, None], (pos - old) / dt, np.where(after[:, None], 0.0, np.nan))
+        robot_vel = (nxt.position - prev.position) / dt
+        onsets, ends = self._update_contacts(abs(vc), robot_vel)
+        self._last = self._distances()
+        res = StepResult(self.time_s, self.step_index, vc, wc, float(v), float(omega), bool(clipped), onsets, ends,
+                         self._last[0], self._last[2], self._last[1], bool(self._active))
+        self.log.record_step(res)
+        self.log.record_state(self.time_s, self.robot, self._last[0], self._last[2], self._last[1], int(after.sum()))
+        return res
+
+    def _update_contacts(self, speed: float, robot_vel: np.ndarray) -> tuple[tuple[ContactEvent, ...], tuple[ContactEvent, ...]]:
+        active = {k for k, c in self._touch.items() if c > 0 and k[0] == "agent"}
+        touched = sorted(k[1] for k, c in self._touch.items() if c > 0 and k[0] == "obstacle")
+        if touched or self._inside_obstacle(self.robot.position):
+            active.add(OBSTACLE_KEY)
+        onsets = tuple(self._event(k, speed, robot_vel, "onset", touched) for k in sorted(active - self._active))
+        ends = tuple(self._event(k, speed, robot_vel, "end", touched) for k in sorted(self._active - active))
+        for ev in onsets:
+            self._open[(ev.kind, ev.agent_id if ev.kind == "agent" else -1)] = ev
+        self._active = active
+        return onsets, ends
+
+    def _event(self, key: tuple[str, int], speed: float, robot_vel: np.ndarray, phase: str, touched: list[int]) -> ContactEvent:
+        here = self.robot.position
+        if key[0] == "agent":
+            row = key[1]
+            target = self._trace[row, self._k0 + self.step_index]
+            if not np.all(np.isfinite(target)):  # the agent just left: its last simulated position
+                target = self._trace[row, self._k0 + self.step_index - 1]
+            agent_id, cls, index = int(self.crowd.ids[row]), str(self.crowd.classes[row]), -1
+        else:
+            _, target, index = self._obstacle_distance(here)
+            index = touched[0] if touched else index
+            target = here if target is None else target
+            agent_id, cls = -1, "obstacle"
+        rel = np.asarray(target, float) - here
+        bearing = _wrap(math.atan2(rel[1], rel[0]) - self.robot.theta_rad) if np.any(rel != 0) else 0.0
+        now = self.time_s
+        if phase == "onset":
+            at_fault = bool(speed > AT_FAULT_SPEED_MPS and float(robot_vel @ rel) > 0)
+            return ContactEvent(now, key[0], agent_id, cls, float(speed), bearing, at_fault, "onset", index, now)
+        start = self._open.pop((key[0], agent_id if key[0] == "agent" else -1), None)
+        return ContactEvent(now, key[0], agent_id, cls, float(speed), bearing, bool(start and start.at_fault), "end",
+                            index, start.time_s if start else now)
+
+    # ----- what others see -----------------------------------------------------------------
+    def _rows_of(self, ids: np.ndarray) -> np.ndarray:
+        try:
+            return np.array([self._rows[int(i)] for i in np.asarray(ids).ravel()], dtype=int)
+        except KeyError as exc:
+            raise KeyError(f"agent id {exc.args[0]} is not in this episode's crowd") from None
+
+    def agents_now(self) -> AgentSnapshot:
+        rows = np.flatnonzero(self.crowd.present)
+        c = self.crowd
+        return AgentSnapshot(c.ids[rows].astype(int), c.positions[rows].copy(), np.nan_to_num(self._vel[rows]),
+                             c.radius_m[rows].copy(), c.classes[rows].copy(), np.asarray(c.reacting)[rows].copy())
+
+    def histories(self, ids: np.ndarray, steps: int = 8, dt_s: float = 0.4) -> np.ndarray:
+        """float [N, steps, 2] metres, oldest first, ending now, as simulated (NaN where absent; log before the start)."""
+        rows = self._rows_of(ids)
+        f = (self._k0 + self.step_index) - (steps - 1 - np.arange(steps)) * (dt_s / self.dt_s)
+        return _sample(self._trace[rows], f)
+
+    def logged_future(self, ids: np.ndarray, steps: int = 12, dt_s: float = 0.4) -> np.ndarray:
+        """float [N, steps, 2]: the log's positions dt_s, 2·dt_s, ... after now (NaN past the log's end;
+        all NaN for synthetic agents, whose social-force future is not known in advance)."""
+        rows = self._rows_of(ids)
+        span = int(math.ceil(steps * dt_s / self.dt_s - 1e-9)) + 1
+        grid = self.crowd.logged(self.step_index + np.arange(span + 1))[rows]
+        return _sample(grid, np.arange(1, steps + 1) * (dt_s / self.dt_s))
+
+    def observation_slots(self) -> np.ndarray:
+        """int [max_observed_agents]: ids of the present agents nearest first (surface distance), −1 padded."""
+        m = self.scenario.max_observed_agents
+        snap_rows = np.flatnonzero(self.crowd.present)
+        gap = np.linalg.norm(self.crowd.positions[snap_rows] - self.robot.position, axis=1) - self.crowd.radius_m[snap_rows]
+        order = snap_rows[np.argsort(gap, kind="stable")][:m]
+        out = np.full(m, -1, dtype=int)
+        out[: len(order)] = self.crowd.ids[order]
+        return out
+
+    def control_observation(self) -> ControlObservation:
+        """Nearest agents first in ``max_observed_agents`` slots; empty slots NaN (radius 0)."""
+        slots = self.observation_slots()
+        m = len(slots)
+        pos, vel, rad = np.full((m, 2), np.nan), np.full((m, 2), np.nan), np.zeros(m)
+        used = slots >= 0
+        if used.any():
+            rows = self._rows_of(slots[used])
+            pos[used], rad[used] = self.crowd.positions[rows], self.crowd.radius_m[rows]
+            vel[used] = np.nan_to_num(self._vel[rows])
+        return ControlObservation(self.time_s, self.robot.as_array(), np.asarray(self.scenario.goal, float), pos, vel, rad)
