@@ -49,9 +49,9 @@ def _validate_names(forecasters: list[str], controller: str | None) -> None:
         if n not in known and ":" not in n:
             raise ValueError(f"unknown forecaster {n!r}; registered: {', '.join(known)} (or package.module:ClassName)")
     if controller is not None:
-        from testbed.control import available_controllers
+        from testbed.control import CONTROLLERS
 
-        valid = available_controllers()
+        valid = sorted(CONTROLLERS)
         if controller not in valid and ":" not in controller:
             raise ValueError(f"unknown controller {controller!r}; registered: {', '.join(valid)} (or package.module:ClassName)")
 
