@@ -28,7 +28,7 @@ def scenarios(data=None, scenes=None, episodes: int = 14, seed: int = 0, crowd_m
                 scene_id=scene_id,
                 agent_source="annotations",
                 start_s=c.start_s,
-                duration_s=DURATION_S,
+                duration_s=c.duration_s,
                 robot_start=c.start,
                 goal=c.goal,
                 crowd_mode=crowd_mode,

@@ -14,9 +14,11 @@ MOVING_SPEED_MPS = 0.3
 
 @dataclass(frozen=True)
 class Crossing:
-    """One robot crossing. Attributes: start_s (video time), start (x, y, θ) m, goal (x, y) m, flow_rad (dominant flow)."""
+    """One robot crossing. Attributes: start_s (video time), duration_s, start (x, y, θ) m, goal (x, y) m,
+    flow_rad (dominant flow axis)."""
 
     start_s: float
+    duration_s: float
     start: tuple[float, float, float]
     goal: tuple[float, float]
     flow_rad: float
@@ -40,8 +42,12 @@ def _clear(scene: Scene, p: np.ndarray, radius_m: float) -> bool:
 
 
 def crossings(scene: Scene, scene_id: str, data, n: int, duration_s: float, seed: int = 0,
-              length_m: float = 12.0, n_start_times: int = 3, clearance_m: float = 0.8) -> list[Crossing]:
+              length_m: float = 12.0, n_start_times: int = 3, clearance_m: float = 0.8,
+              min_duration_s: float = 12.0) -> list[Crossing]:
     """``n`` crossings over ``n_start_times`` start times spread across the recording, seeded.
+
+    Recordings shorter than ``duration_s`` (quad_*: 17 s) get one start time and the whole
+    annotated span as the episode (at least ``min_duration_s``).
 
     Each crossing is a ``length_m`` segment perpendicular to the window's dominant flow, centred on
     a point where agents actually walk in that window, with both ends walkable (with clearance)
@@ -55,7 +61,11 @@ def crossings(scene: Scene, scene_id: str, data, n: int, duration_s: float, seed
     first_s = float(np.ceil(first_s / 0.4) * 0.4)  # on the 0.4 s grid, inside the annotated span
     last_s = float(tracks.times_s[-1])
     if last_s - first_s < duration_s:
-        raise ValueError(f"scene {scene_id}: the recording spans {first_s:.1f}-{last_s:.1f} s, shorter than the episode duration {duration_s} s")
+        duration_s = float(np.floor((last_s - first_s - 0.1) * 10) / 10)
+        n_start_times = 1
+    if duration_s < min_duration_s:
+        raise ValueError(f"scene {scene_id}: the recording spans {first_s:.1f}-{last_s:.1f} s, shorter than "
+                         f"the shortest episode ({min_duration_s} s)")
     starts = np.linspace(first_s, last_s - duration_s, n_start_times) if n_start_times > 1 else np.array([first_s])
     starts = np.floor(starts / 0.4 + 1e-9) * 0.4
     rng = np.random.default_rng(seed)
@@ -83,7 +93,7 @@ def crossings(scene: Scene, scene_id: str, data, n: int, duration_s: float, seed
             if len(now) and np.min(np.linalg.norm(now - a, axis=1)) < 1.5:
                 continue
             heading = float(np.arctan2(*(b - a)[::-1]))
-            out.append(Crossing(s, (float(a[0]), float(a[1]), heading), (float(b[0]), float(b[1])), flow))
+            out.append(Crossing(s, duration_s, (float(a[0]), float(a[1]), heading), (float(b[0]), float(b[1])), flow))
             break
         else:
             raise ValueError(f"scene {scene_id}: no walkable {length_m} m crossing found at t={s:.1f} s after 200 tries")
