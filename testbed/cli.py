@@ -8,39 +8,68 @@ import sys
 import time
 from pathlib import Path
 
-DEFAULT_FORECASTERS = ("static", "cv", "cv-noise", "oracle")
 
 
 def run_scenario_file(path: str, forecasters: list[str] | None = None, controller: str | None = None,
                       out: str | None = None, workers: int = 1, data: str | None = None, episodes: int | None = None,
                       scene: list[str] | None = None, seed: int | None = None, video: bool = False,
-                      latency: str = "none", progress: bool = True, print_table: bool = True) -> dict:
+                      latency: str = "none", progress: bool = True, print_table: bool = True,
+                      engine: str = "local", address: str | None = None, timeout_s: float | None = None) -> dict:
     """The main job: every forecaster on the scenario file's identical episodes, then the side-by-side table."""
+    return run_sweep_files([path], forecasters, [controller] if controller else None,
+                           [seed] if seed is not None else None, out or str(Path("runs") / Path(path).stem), workers,
+                           data, episodes, scene, video, latency, progress, print_table, engine, address, timeout_s)
+
+
+def run_sweep_files(paths: list[str], forecasters: list[str] | None = None, controllers: list[str] | None = None,
+                    seeds: list[int] | None = None, out: str | None = None, workers: int = 1, data: str | None = None,
+                    episodes: int | None = None, scene: list[str] | None = None, video: bool = False,
+                    latency: str = "none", progress: bool = True, print_table: bool = True,
+                    engine: str = "local", address: str | None = None, timeout_s: float | None = None) -> dict:
+    """A sweep: scenario files × scenes × forecasters × controllers × seeds. Every input is validated
+    (names, options, scenes, start/goal, time windows) before the first episode runs."""
     from testbed.episode import EpisodeConfig
     from testbed.report import markdown_table, summarize_run
     from testbed.scenario_file import file_hash, load_scenarios
-    from testbed.sweep import expand, run_sweep
+    from testbed.sweep import expand, run_sweep, validate_tasks
 
-    scenarios = load_scenarios(path, data=data, scenes=scene, episodes=episodes, seed=seed)
-    names = list(forecasters or DEFAULT_FORECASTERS)
-    _validate_names(names, controller)
-    out_dir = Path(out or Path("runs") / Path(path).stem)
-    config = EpisodeConfig(latency=latency)
-    tasks = expand(str(path), file_hash(path), scenarios, names, controller, config)
+    config = EpisodeConfig(latency=latency, timeout_s=timeout_s)
+    tasks = []
+    all_scenarios = []
+    for path in paths:
+        for sd in seeds or [None]:
+            scenarios = load_scenarios(path, data=data, scenes=scene, episodes=episodes, seed=sd)
+            all_scenarios.extend(scenarios)
+            names = list(forecasters or default_forecasters(scenarios))
+            _validate_names(names, controllers)
+            for ctrl in controllers or [None]:
+                tasks.extend(expand(str(path), file_hash(path), scenarios, names, ctrl, config))
+    validate_tasks(tasks, data)
+    out_dir = Path(out or Path("runs") / Path(paths[0]).stem)
     t0 = time.perf_counter()
-    ran = run_sweep(tasks, out_dir, workers=workers, data=data, progress=progress)
+    ran = run_sweep(tasks, out_dir, workers=workers, data=data, progress=progress, engine=engine, address=address)
     wall = time.perf_counter() - t0
     summary = summarize_run(out_dir, data)
     if video:
         _videos(tasks, out_dir, data)
     if print_table:
         print(markdown_table(summary))
-        print(f"\n{len(tasks)} episodes ({ran} run now, {len(tasks) - ran} resumed) in {wall:.1f} s -> {out_dir}/summary.md",
-              file=sys.stderr)
+        print(f"\n{len(tasks)} episodes ({ran} run now, {len(tasks) - ran} already in {out_dir}) in {wall:.1f} s "
+              f"-> {out_dir}/summary.md", file=sys.stderr)
     return summary
 
 
-def _validate_names(forecasters: list[str], controller: str | None) -> None:
+def default_forecasters(scenarios) -> tuple[str, ...]:
+    """static, cv, cv-noise, p2t when its weights exist, and oracle where logged futures exist (not synthetic crowds)."""
+    from forecaster.api import available_forecasters
+
+    names = [n for n in ("static", "cv", "cv-noise", "p2t") if n in available_forecasters()]
+    if all(s.agent_source != "synthetic" for s in scenarios):
+        names.append("oracle")
+    return tuple(names)
+
+
+def _validate_names(forecasters: list[str], controllers: list[str] | None) -> None:
     """Unknown names fail before anything runs, listing the valid ones."""
     from forecaster.api import available_forecasters
 
@@ -48,12 +77,11 @@ def _validate_names(forecasters: list[str], controller: str | None) -> None:
     for n in forecasters:
         if n not in known and ":" not in n:
             raise ValueError(f"unknown forecaster {n!r}; registered: {', '.join(known)} (or package.module:ClassName)")
-    if controller is not None:
-        from testbed.control import CONTROLLERS
+    from testbed.control import CONTROLLERS
 
-        valid = sorted(CONTROLLERS)
-        if controller not in valid and ":" not in controller:
-            raise ValueError(f"unknown controller {controller!r}; registered: {', '.join(valid)} (or package.module:ClassName)")
+    for c in controllers or []:
+        if c not in CONTROLLERS and ":" not in c:
+            raise ValueError(f"unknown controller {c!r}; registered: {', '.join(sorted(CONTROLLERS))} (or package.module:ClassName)")
 
 
 def _videos(tasks, out_dir: Path, data) -> None:
@@ -73,7 +101,15 @@ def _videos(tasks, out_dir: Path, data) -> None:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     run_scenario_file(args.scenario_file, args.forecaster, args.controller, args.out, args.workers, args.data,
-                      args.episodes, args.scene, args.seed, args.video, args.latency, not args.no_progress)
+                      args.episodes, args.scene, args.seed, args.video, args.latency, not args.no_progress,
+                      engine=args.engine, address=args.address, timeout_s=args.timeout_s)
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    run_sweep_files(args.scenario_files, args.forecaster, args.controller, args.seeds, args.out, args.workers, args.data,
+                    args.episodes, args.scene, args.video, args.latency, not args.no_progress, True, args.engine,
+                    args.address, args.timeout_s)
     return 0
 
 
@@ -104,20 +140,35 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="testbed", description="Closed-loop robot navigation among SDD crowds.")
     sub = p.add_subparsers(dest="cmd", required=True)
 
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--forecaster", nargs="+", default=None,
+                        help="names or package.module:ClassName (default: static cv cv-noise [p2t] [oracle])")
+        sp.add_argument("--scene", nargs="+", default=None, help="SDD videos (scenario files that accept scenes)")
+        sp.add_argument("--episodes", type=int, default=None, help="episodes per scene (scenario files that accept it)")
+        sp.add_argument("--workers", type=int, default=1, help="parallel episodes (local processes or Ray CPUs)")
+        sp.add_argument("--engine", choices=("local", "ray"), default="local")
+        sp.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT (default: start a local Ray)")
+        sp.add_argument("--timeout-s", type=float, default=None, help="wall-clock limit of one episode")
+        sp.add_argument("--latency", choices=("none", "measured", "fixed"), default="none", help="forecaster latency in the loop")
+        sp.add_argument("--video", action="store_true", help="also write one MP4 per forecaster")
+        sp.add_argument("--no-progress", action="store_true")
+        sp.add_argument("--data", default=None, help="SDD root (default: $LOOPCAST_SDD)")
+
     sp = sub.add_parser("run", help="run a scenario file for several forecasters and print the side-by-side table")
     sp.add_argument("scenario_file")
-    sp.add_argument("--forecaster", nargs="+", default=None, help=f"names or package.module:ClassName (default: {' '.join(DEFAULT_FORECASTERS)})")
     sp.add_argument("--controller", default=None, help="mpc (default: the scenario's), straight, or package.module:ClassName")
-    sp.add_argument("--scene", nargs="+", default=None, help="SDD videos (scenario files that accept scenes)")
-    sp.add_argument("--episodes", type=int, default=None, help="episodes per scene (scenario files that accept it)")
     sp.add_argument("--seed", type=int, default=None)
-    sp.add_argument("--workers", type=int, default=1)
     sp.add_argument("--out", default=None, help="run folder (default runs/<scenario file stem>)")
-    sp.add_argument("--latency", choices=("none", "measured", "fixed"), default="none", help="forecaster latency in the loop")
-    sp.add_argument("--video", action="store_true", help="also write one MP4 per forecaster")
-    sp.add_argument("--no-progress", action="store_true")
-    sp.add_argument("--data", default=None, help="SDD root (default: $LOOPCAST_SDD)")
+    common(sp)
     sp.set_defaults(fn=_cmd_run)
+
+    sp = sub.add_parser("sweep", help="scenario files × scenes × forecasters × controllers × seeds into one run folder")
+    sp.add_argument("scenario_files", nargs="+")
+    sp.add_argument("--controller", nargs="+", default=None)
+    sp.add_argument("--seeds", nargs="+", type=int, default=None)
+    sp.add_argument("--out", default=None, help="run folder (default runs/<first scenario file stem>)")
+    common(sp)
+    sp.set_defaults(fn=_cmd_sweep)
 
     sp = sub.add_parser("report", help="rebuild tables and plots of a run folder from episodes.jsonl")
     sp.add_argument("run_dir")

@@ -36,6 +36,8 @@ class EpisodeConfig:
             time) or ``fixed`` (after ``fixed_latency_s``).
         fixed_latency_s: the delay for ``latency='fixed'``.
         video_path: write an MP4 of the episode here (None: no video).
+        timeout_s: wall-clock budget of one episode; past it the episode is recorded as failed
+            (checked every step, so a single call that hangs is not interrupted).
     """
 
     forecast_radius_m: float = 12.0
@@ -43,12 +45,19 @@ class EpisodeConfig:
     latency: str = "none"
     fixed_latency_s: float = 0.0
     video_path: str | None = None
+    timeout_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.latency not in LATENCY_MODES:
             raise ValueError(f"EpisodeConfig.latency must be one of {LATENCY_MODES}, got {self.latency!r}")
         if self.forecast_radius_m <= 0 or self.max_forecast_agents < 1 or self.fixed_latency_s < 0:
             raise ValueError("EpisodeConfig: forecast_radius_m > 0, max_forecast_agents >= 1, fixed_latency_s >= 0 expected")
+        if self.timeout_s is not None and self.timeout_s <= 0:
+            raise ValueError(f"EpisodeConfig.timeout_s must be > 0 or None, got {self.timeout_s}")
+
+
+class EpisodeTimeout(RuntimeError):
+    """The episode ran past its wall-clock budget."""
 
 
 def episode_key(scenario_file: str, scenario: Scenario, forecaster_name: str, controller_name: str) -> str:
@@ -97,7 +106,10 @@ def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controll
         log["min_dist_agents_m"].append(d_ag)
         log["min_dist_obstacles_m"].append(d_ob)
         terminated = False
+        t_start = time.perf_counter()
         for step in range(n_steps):
+            if config.timeout_s is not None and time.perf_counter() - t_start > config.timeout_s:
+                raise EpisodeTimeout(f"episode exceeded its wall-clock timeout of {config.timeout_s} s at t={world.time_s:.1f} s")
             now = world.time_s
             if step % period == 0:
                 new, ms = _issue_forecast(world, forecaster, ctx, config, log)
@@ -133,7 +145,7 @@ def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controll
                 break
             if scenario.end_on_collision and contacts:
                 break
-    except ForecasterError as exc:
+    except (ForecasterError, EpisodeTimeout) as exc:
         return EpisodeRecord(status="failed", reason=str(exc), **base)
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
         tb = traceback.extract_tb(exc.__traceback__)[-1]

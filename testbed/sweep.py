@@ -1,7 +1,10 @@
-"""Many episodes: scenario file × forecasters × controller, run on a local process pool.
+"""Many episodes: scenario files × scenes × forecasters × controllers × seeds, on a local
+process pool (default) or a Ray cluster.
 
-Forecasters and controllers load once per worker (the MPC's CasADi problem is built once),
-results stream back and are appended to ``episodes.jsonl`` as they finish; a rerun resumes.
+Forecasters and controllers load once per worker process (the MPC's CasADi problem is built
+once), results stream back and are appended to ``episodes.jsonl`` as they finish; a rerun
+runs only what is missing. The same episode key gives the same metrics on every engine and
+any number of workers (episodes are seeded; controllers reset their warm start per episode).
 """
 
 from __future__ import annotations
@@ -84,31 +87,105 @@ def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
     return run_episode(task.scenario, fc, ctrl, task.key, data, task.config, meta)
 
 
+ENGINES = ("local", "ray")
+
+
+def validate_tasks(tasks: list[EpisodeTask], data: str | None = None) -> None:
+    """Fail before anything runs: every forecaster and controller must load (names, options) and every
+    scenario must build its world (scene id, start/goal on free ground, time window inside the video)."""
+    from testbed.crowd import make_world
+
+    for name in sorted({t.forecaster for t in tasks}):
+        try:
+            _forecaster(name)
+        except Exception as exc:  # noqa: BLE001 - re-raised as one clear error
+            raise ValueError(f"forecaster {name!r} cannot be loaded: {exc}") from exc
+    for name, opts in sorted({(t.controller, t.scenario.controller_options) for t in tasks}, key=repr):
+        try:
+            _controller(name, opts)
+        except Exception as exc:  # noqa: BLE001
+            raise ValueError(f"controller {name!r} with options {dict(opts)} cannot be built: {exc}") from exc
+    seen = set()
+    for t in tasks:
+        if t.scenario in seen:
+            continue
+        seen.add(t.scenario)
+        make_world(t.scenario, data)
+
+
+def _worker_died(t: EpisodeTask, exc: BaseException) -> EpisodeRecord:
+    return EpisodeRecord(key=t.key, meta={"forecaster": t.forecaster, "controller": t.controller, "seed": t.scenario.seed},
+                         status="failed", reason=f"worker died: {type(exc).__name__}: {exc}")
+
+
 def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, data: str | None = None,
-              progress: bool = True, retry_failed: bool = False) -> int:
-    """Run every task not yet in ``run_dir``; returns how many episodes ran now."""
+              progress: bool = True, retry_failed: bool = False, engine: str = "local", address: str | None = None) -> int:
+    """Run every task not yet in ``run_dir``; returns how many episodes ran now.
+
+    ``engine='local'``: in this process (``workers`` 1) or a spawn process pool. ``engine='ray'``:
+    one Ray task per episode on ``address`` (None: a local Ray with ``workers`` CPUs; 'auto' or
+    HOST:PORT: an existing cluster). Records are appended as each episode finishes.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    keys = [t.key for t in tasks]
+    if len(set(keys)) != len(keys):
+        raise ValueError("episode keys are not unique: a scenario name repeats within a scenario file")
     run_dir = Path(run_dir)
     done = finished_keys(run_dir, retry_failed)
     todo = [t for t in tasks if t.key not in done]
     bar = _progress(len(tasks), len(tasks) - len(todo), progress)
-    if workers <= 1:
-        for t in todo:
-            append_record(run_dir, run_task(t, data))
-            bar.update(1)
-    else:
-        with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(run_task, t, data): t for t in todo}
-            for fut in cf.as_completed(futures):
-                t = futures[fut]
+    try:
+        if engine == "ray":
+            _run_ray(todo, run_dir, workers, data, address, bar)
+        elif workers == 1:
+            for t in todo:
+                append_record(run_dir, run_task(t, data))
+                bar.update(1)
+        else:
+            with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+                futures = {pool.submit(run_task, t, data): t for t in todo}
+                for fut in cf.as_completed(futures):
+                    t = futures[fut]
+                    try:
+                        rec = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - a dead worker fails its episode only
+                        rec = _worker_died(t, exc)
+                    append_record(run_dir, rec)
+                    bar.update(1)
+    finally:
+        bar.close()
+    return len(todo)
+
+
+def _run_ray(todo: list[EpisodeTask], run_dir: Path, workers: int, data, address: str | None, bar) -> None:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ValueError("engine 'ray' needs Ray: pip install 'loopcast[ray]'") from exc
+    started = not ray.is_initialized()
+    if started:
+        kwargs = {"address": address} if address else {"num_cpus": workers}
+        ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        data_ref = ray.put(data)  # shipped once, shared by every task
+        pending = {remote.remote(t, data_ref): t for t in todo}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                t = pending.pop(ref)
                 try:
-                    rec = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a dead worker fails its episode only
-                    rec = EpisodeRecord(key=t.key, meta={"forecaster": t.forecaster, "controller": t.controller},
-                                        status="failed", reason=f"worker died: {type(exc).__name__}: {exc}")
+                    rec = ray.get(ref)
+                except Exception as exc:  # noqa: BLE001 - a crashed worker fails its episode only
+                    rec = _worker_died(t, exc)
                 append_record(run_dir, rec)
                 bar.update(1)
-    bar.close()
-    return len(todo)
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def _progress(total: int, initial: int, enabled: bool):
