@@ -1,0 +1,182 @@
+"""MPC solve-time benchmark (``testbed bench --mpc``) and the bimodal-case figure.
+
+``bench_mpc`` builds the MPC for each agents × modes configuration (slots = agents × modes,
+all of them occupied) and each solver, drives a short closed loop through a crossing crowd
+whose every agent has ``modes`` predicted futures (constant velocity, fanned out by ±0.35 rad),
+and reports the per-step solve-time percentiles, iterations and the failure/fallback rates.
+Solver fallback is off inside the benchmark, so each row measures one solver alone.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from typing import Any, Iterable
+
+import numpy as np
+
+from testbed.control.base import Forecast
+from testbed.control.cases import AGENT_RADIUS_M, FORECAST_DT_S, FORECAST_STEPS, Case, bimodal_case, plaza_scene, run_case
+from testbed.control.mpc import MPCController
+from testbed.control.mpc_options import MPCOptions
+from testbed.robot import RobotLimits
+from testbed.scenario import Scenario
+
+
+class _FanCase(Case):
+    """``n_agents`` walkers crossing the robot's route; each predicted by ``n_modes`` fanned CV modes."""
+
+    def __init__(self, n_agents: int, n_modes: int, seed: int):
+        rng = np.random.default_rng(seed)
+        self.n_modes = n_modes
+        starts = np.stack([rng.uniform(5.0, 15.0, n_agents), rng.uniform(4.0, 16.0, n_agents)], 1)
+        ang = rng.uniform(0, 2 * np.pi, n_agents)
+        self.vel = 1.0 * np.stack([np.cos(ang), np.sin(ang)], 1)
+        self.starts = starts
+        truth = [self._walker(i) for i in range(n_agents)]
+        sc = Scenario("bench", "plaza", "synthetic", robot_start=(2.0, 10.0, 0.0), goal=(18.0, 10.0), robot=RobotLimits())
+        super().__init__("bench", plaza_scene(), sc, truth, prediction="fan", duration_s=10.0)
+
+    def _walker(self, i: int):
+        def at(t):
+            return self.starts[i] + np.asarray(t, float)[..., None] * self.vel[i]
+
+        return at
+
+    def forecast(self, t_issue: float) -> Forecast:
+        m, k = len(self.truth), self.n_modes
+        tau = FORECAST_DT_S * np.arange(FORECAST_STEPS + 1)
+        fan = np.linspace(-0.35, 0.35, k) if k > 1 else np.zeros(1)
+        traj = np.zeros((m, k, FORECAST_STEPS + 1, 2))
+        for i in range(m):
+            pos = self.truth[i](t_issue)
+            for j, a in enumerate(fan):
+                c, s = np.cos(a), np.sin(a)
+                v = np.array([c * self.vel[i, 0] - s * self.vel[i, 1], s * self.vel[i, 0] + c * self.vel[i, 1]])
+                traj[i, j] = pos[None] + tau[:, None] * v[None]
+        probs = np.exp(-np.abs(fan) * 3.0)[None].repeat(m, 0)
+        probs /= probs.sum(1, keepdims=True)
+        return Forecast(traj, probs, np.full(m, AGENT_RADIUS_M), np.ones(m, bool), 0.0, FORECAST_DT_S)
+
+
+def bench_mpc(
+    agents: Iterable[int] = (1, 5, 10, 20),
+    modes: Iterable[int] = (1, 3, 5),
+    solvers: Iterable[str] = ("fatrop", "ipopt"),
+    solves: int = 30,
+    quick: bool = False,
+    seed: int = 0,
+    **options: Any,
+) -> dict[str, Any]:
+    """Solve times (ms) per agents × modes × solver; JSON-serialisable.
+
+    Args:
+        agents, modes: the grid of configurations (slots = agents × modes).
+        solvers: solvers to time (each alone, no solver fallback).
+        solves: closed-loop steps (= solves) per configuration; ``quick`` caps it at 10 and the
+            grid at agents (1, 10) × modes (1, 3).
+        seed: seeds the crowd.
+        options: further ``MPCOptions`` overrides (e.g. ``horizon_steps=15``).
+
+    Returns:
+        ``{"configs": [{agents, modes, solver, slots, solves, p50_ms, p95_ms, max_ms, mean_iter,
+        failure_rate, fallback_rate, build_s}], "machine": {...}, "options": {...}, "total_s"}``.
+    """
+    t_start = time.perf_counter()
+    agents, modes, solvers = list(agents), list(modes), list(solvers)
+    if quick:
+        agents = [a for a in agents if a in (1, 10)] or agents[:1]
+        modes = [m for m in modes if m in (1, 3)] or modes[:1]
+        solves = min(solves, 10)
+    rows = []
+    for n_agents in agents:
+        for n_modes in modes:
+            for solver in solvers:
+                opts = MPCOptions.from_dict({"max_agents": n_agents, "max_modes": n_modes, "solver": solver, "fallback_solver": "none", "time_budget_s": 10.0, "min_mode_probability": 0.0, "consider_radius_m": 1e3, **options})
+                ctrl = MPCController(opts)
+                t0 = time.perf_counter()
+                ctrl.problem  # noqa: B018 - build outside the timed solves
+                build_s = time.perf_counter() - t0
+                case = _FanCase(n_agents, n_modes, seed)
+                case.duration_s = solves * case.scenario.dt_s
+                st = run_case(case, ctrl).stats
+                t = np.asarray(st["solve_times_ms"])
+                rows.append(
+                    {
+                        "agents": n_agents, "modes": n_modes, "solver": solver, "slots": n_agents * n_modes,
+                        "solves": int(t.size), "p50_ms": float(np.percentile(t, 50)), "p95_ms": float(np.percentile(t, 95)),
+                        "max_ms": float(t.max()), "mean_iter": float(np.mean(st["iterations"])),
+                        "failure_rate": st["failures"] / max(st["steps"], 1), "fallback_rate": float(st["fallback_rate"]),
+                        "build_s": round(build_s, 3),
+                    }
+                )  # fmt: skip
+    base = MPCOptions.from_dict(options)
+    return {
+        "configs": rows,
+        "options": {"horizon_steps": base.horizon_steps, "step_s": base.step_s, "static_slots": base.static_slots, "max_iter": base.max_iter, "tol": base.tol},
+        "machine": {"cpu_count": os.cpu_count(), "processor": platform.processor() or platform.machine(), "python": platform.python_version()},
+        "total_s": round(time.perf_counter() - t_start, 2),
+    }
+
+
+def format_bench(result: dict[str, Any]) -> str:
+    """A plain-text table of ``bench_mpc``'s result."""
+    lines = [f"{'agents':>6} {'modes':>5} {'solver':>7} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} {'iter':>5} {'fail':>5} {'fallb':>5}"]
+    for r in result["configs"]:
+        lines.append(
+            f"{r['agents']:>6} {r['modes']:>5} {r['solver']:>7} {r['p50_ms']:7.1f} {r['p95_ms']:7.1f} {r['max_ms']:7.1f} "
+            f"{r['mean_iter']:5.1f} {r['failure_rate']:5.2f} {r['fallback_rate']:5.2f}"
+        )
+    return "\n".join(lines)
+
+
+def render_bimodal_case(out_png: str, probabilities: tuple[float, ...] = (0.5, 0.95), **options: Any) -> str:
+    """PNG of case (2): for each probability of the left turn, the robot's path (coloured by time),
+    both predicted branches with alpha by probability, the pedestrian's true path and the discs at the
+    closest approach. Returns ``out_png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    fig, axes = plt.subplots(1, len(probabilities), figsize=(6.2 * len(probabilities), 3.9), squeeze=False)
+    for ax, p_left in zip(axes[0], probabilities):
+        follow = 0 if p_left >= 0.5 else 1  # the truth is the likelier branch
+        case = bimodal_case(p_left, follow=follow)
+        res = run_case(case, MPCController(MPCOptions.from_dict(options)), record_plans=True)
+        t = res.times
+        for mode, p, colour, label in zip(case.modes[0], case.probs[0], ("tab:red", "tab:orange"), ("left", "right")):
+            xy = mode(t)
+            ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=6, alpha=0.1 + 0.8 * p, solid_capstyle="round", label=f"{label} turn, p={p:.2f}")
+        ax.plot(res.agents[:, 0, 0], res.agents[:, 0, 1], "k:", lw=1, label="pedestrian (truth)")
+        sc = ax.scatter(res.robot[:, 0], res.robot[:, 1], c=t, cmap="viridis", s=8, zorder=3, label="robot")
+        i = int(np.argmin(res.surface_distance()[:, 0]))
+        ax.add_patch(Circle(res.robot[i, :2], case.scenario.robot.radius_m, color="tab:blue", alpha=0.5))
+        ax.add_patch(Circle(res.agents[i, 0], AGENT_RADIUS_M, color="k", alpha=0.4))
+        if res.plans[i] is not None:
+            ax.plot(res.plans[i][:, 0], res.plans[i][:, 1], "b--", lw=1, label=f"MPC plan at t={t[i]:.1f} s (closest approach)")
+        for j in range(0, len(t), 20):  # snapshots every 2 s
+            ax.annotate(f"{t[j]:.0f}", res.robot[j, :2], xytext=(0, 6), textcoords="offset points", fontsize=6, color="tab:blue", ha="center")
+            ax.plot(*res.agents[j, 0], "k.", ms=3)
+            ax.annotate(f"{t[j]:.0f}", res.agents[j, 0], xytext=(4, 0), textcoords="offset points", fontsize=6)
+        ax.plot(*case.scenario.goal, "g*", ms=14)
+        ax.set_title(
+            f"p(left)={p_left:.2f}: clearance to left {res.branch_distance(0, 0):.2f} m, right {res.branch_distance(0, 1):.2f} m\n"
+            f"min to pedestrian {res.surface_distance().min():.2f} m, "
+            + (f"goal reached at {t[-1]:.1f} s" if res.reached_goal() else "goal missed"),
+            fontsize=9,
+        )
+        ax.set_aspect("equal")
+        ax.set_xlim(1.5, 19.0)
+        ax.set_ylim(13.5, 4.0)  # image convention: y grows downwards
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.legend(loc="upper right", fontsize=7)
+        fig.colorbar(sc, ax=ax, label="time [s]", shrink=0.7)
+    fig.suptitle("MPC vs a bimodal forecast (left/right turn); branch alpha = probability", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png

@@ -1,0 +1,220 @@
+"""Analytic controller cases without SDD: a hand-made scene, scripted agents, a tiny closed loop.
+
+Used by the controller tests, ``bench_mpc`` and ``render_bimodal_case``. The loop is the
+simplest one that exercises the controller contract: every ``dt_s`` (0.1 s) the controller
+gets a :class:`ControlObservation` and the latest :class:`Forecast` (re-issued every 0.4 s,
+``age_s`` since), its command is clipped (``clip_command``) and integrated
+(``step_unicycle``). Agents follow scripted paths and never react.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from testbed.control.base import ControlObservation, Controller, Forecast
+from testbed.robot import RobotLimits, RobotState, clip_command, step_unicycle
+
+__all__ = [
+    "AGENT_RADIUS_M", "Case", "CaseResult", "ControlObservation", "RobotState", "bimodal_case", "clip_command",
+    "head_on_case", "obstacle_case", "overlap_case", "plaza_scene", "polyline_track", "run_case", "step_unicycle",
+    "turning_track",
+]
+from testbed.scenario import Scenario
+from testbed.scene import Scene
+
+FORECAST_DT_S = 0.4
+FORECAST_STEPS = 12
+AGENT_RADIUS_M = 0.3
+
+
+def plaza_scene(size_m: float = 20.0, meters_per_pixel: float = 0.05, blocks: tuple[tuple[float, float, float, float], ...] = ()) -> Scene:
+    """A walkable ``size_m`` square; each block (x0, y0, x1, y1) in metres is a non-walkable rectangle (+ its polygon)."""
+    n = int(round(size_m / meters_per_pixel))
+    walkable = np.ones((n, n), dtype=bool)
+    polys = []
+    for x0, y0, x1, y1 in blocks:
+        c0, c1 = int(round(x0 / meters_per_pixel)), int(round(x1 / meters_per_pixel))
+        r0, r1 = int(round(y0 / meters_per_pixel)), int(round(y1 / meters_per_pixel))
+        walkable[r0:r1, c0:c1] = False
+        polys.append(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float))
+    return Scene("plaza", meters_per_pixel, walkable, tuple(polys))
+
+
+def polyline_track(points: np.ndarray, speed_mps: float) -> Callable[[float], np.ndarray]:
+    """Position at time t of a walker going along ``points`` at ``speed_mps`` (held at the end)."""
+    pts = np.asarray(points, dtype=float)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+
+    def at(t: float) -> np.ndarray:
+        d = np.clip(speed_mps * np.asarray(t, float), 0.0, s[-1])
+        return np.stack([np.interp(d, s, pts[:, 0]), np.interp(d, s, pts[:, 1])], axis=-1)
+
+    return at
+
+
+def turning_track(start: np.ndarray, heading: float, speed: float, straight_s: float, turn_radps: float, turn_s: float) -> Callable[[float], np.ndarray]:
+    """Walk straight for ``straight_s``, turn at ``turn_radps`` for ``turn_s``, then straight on (closed form, sampled)."""
+    dt = 0.01
+    t = np.arange(0.0, 30.0 + dt, dt)
+    rate = np.where((t >= straight_s) & (t < straight_s + turn_s), turn_radps, 0.0)
+    th = heading + np.concatenate([[0.0], np.cumsum(rate[:-1] * dt)])
+    xy = np.asarray(start, float)[None] + np.concatenate([[[0.0, 0.0]], np.cumsum(speed * dt * np.stack([np.cos(th[:-1]), np.sin(th[:-1])], 1), 0)])
+
+    def at(tq: float) -> np.ndarray:
+        tq = np.clip(np.asarray(tq, float), 0.0, t[-1])
+        return np.stack([np.interp(tq, t, xy[:, 0]), np.interp(tq, t, xy[:, 1])], axis=-1)
+
+    return at
+
+
+@dataclass
+class Case:
+    """One analytic case.
+
+    Attributes:
+        name: label.
+        scene: the static world.
+        scenario: robot start, goal, limits, dt.
+        truth: per agent, time -> true position.
+        modes: per agent, the predicted futures as time -> position functions, with ``probs``.
+        probs: per agent, the mode probabilities.
+        prediction: ``modes`` (the scripted futures), ``cv`` (constant velocity from the truth) or
+            ``static`` (agents predicted to stay put).
+        duration_s: closed-loop length.
+    """
+
+    name: str
+    scene: Scene
+    scenario: Scenario
+    truth: list[Callable[[float], np.ndarray]]
+    modes: list[list[Callable[[float], np.ndarray]]] = field(default_factory=list)
+    probs: list[list[float]] = field(default_factory=list)
+    prediction: str = "modes"
+    duration_s: float = 12.0
+
+    def forecast(self, t_issue: float) -> Forecast:
+        m = len(self.truth)
+        k = max([len(x) for x in self.modes] + [1]) if self.prediction == "modes" else 1
+        future = t_issue + FORECAST_DT_S * np.arange(FORECAST_STEPS + 1)
+        traj = np.zeros((m, k, FORECAST_STEPS + 1, 2))
+        probs = np.zeros((m, k))
+        for i, now in enumerate(self.truth):
+            if self.prediction == "modes":
+                for j, (mode, p) in enumerate(zip(self.modes[i], self.probs[i])):
+                    traj[i, j] = mode(future)
+                    probs[i, j] = p
+            else:
+                pos = now(t_issue)
+                vel = (now(t_issue) - now(t_issue - 0.4)) / 0.4 if self.prediction == "cv" else np.zeros(2)
+                traj[i, 0] = pos[None] + (future - t_issue)[:, None] * vel[None]
+                probs[i, 0] = 1.0
+        return Forecast(traj, probs, np.full(m, AGENT_RADIUS_M), np.ones(m, bool), 0.0, FORECAST_DT_S)
+
+
+@dataclass
+class CaseResult:
+    """Closed-loop log. Attributes: times [T], robot [T, 5], agents [T, M, 2], commands [T, 2], stats, plans."""
+
+    case: Case
+    times: np.ndarray
+    robot: np.ndarray
+    agents: np.ndarray
+    commands: np.ndarray
+    stats: dict
+    plans: list = field(default_factory=list)
+
+    def surface_distance(self) -> np.ndarray:
+        """[T, M] robot-agent surface distance over time."""
+        d = np.linalg.norm(self.robot[:, None, :2] - self.agents, axis=2)
+        return d - self.case.scenario.robot.radius_m - AGENT_RADIUS_M
+
+    def branch_distance(self, agent: int, mode: int) -> float:
+        """Smallest surface distance between the robot and a predicted branch at the same time."""
+        pos = self.case.modes[agent][mode](self.times)
+        d = np.linalg.norm(self.robot[:, :2] - pos, axis=1)
+        return float(d.min() - self.case.scenario.robot.radius_m - AGENT_RADIUS_M)
+
+    def reached_goal(self, tol_m: float = 0.5) -> bool:
+        return bool((np.linalg.norm(self.robot[:, :2] - np.asarray(self.case.scenario.goal)[None], axis=1) < tol_m).any())
+
+    def obstacle_clearance(self) -> float:
+        """Smallest robot surface distance to non-walkable pixels along the run (m)."""
+        from testbed.control.global_path import obstacle_points
+
+        pts = obstacle_points(self.case.scene, self.case.scene.meters_per_pixel)
+        d = np.linalg.norm(self.robot[:, None, :2] - pts[None], axis=2).min()
+        return float(d - self.case.scenario.robot.radius_m)
+
+
+def run_case(case: Case, controller: Controller, record_plans: bool = False) -> CaseResult:
+    """Closed loop at ``scenario.dt_s`` for ``case.duration_s`` (stops early within 0.2 m of the goal)."""
+    sc = case.scenario
+    controller.reset(sc, case.scene)
+    state = RobotState(*sc.robot_start)
+    goal = np.asarray(sc.goal, float)
+    steps = int(round(case.duration_s / sc.dt_s))
+    every = int(round(FORECAST_DT_S / sc.dt_s))
+    times, robot, agents, commands, plans = [], [], [], [], []
+    forecast, t_issue = None, 0.0
+    for n in range(steps):
+        t = n * sc.dt_s
+        if n % every == 0:
+            forecast, t_issue = case.forecast(t), t
+        pos = np.array([f(t) for f in case.truth]).reshape(-1, 2)
+        vel = np.array([(f(t) - f(t - sc.dt_s)) / sc.dt_s for f in case.truth]).reshape(-1, 2)
+        obs = ControlObservation(t, state.as_array(), goal, pos, vel, np.full(len(pos), AGENT_RADIUS_M))
+        fc = Forecast(forecast.trajectories, forecast.probabilities, forecast.radius_m, forecast.valid, t - t_issue, forecast.dt_s)
+        v, w = controller.act(obs, fc)
+        times.append(t)
+        robot.append(state.as_array())
+        agents.append(pos)
+        commands.append((v, w))
+        if record_plans:
+            plans.append(None if getattr(controller, "last_plan", None) is None else controller.last_plan.copy())
+        v, w, _ = clip_command(sc.robot, state, v, w, sc.dt_s)
+        state = step_unicycle(state, v, w, sc.dt_s)
+        if np.linalg.norm(state.position - goal) < 0.2:
+            break
+    stats = getattr(controller, "stats", {})
+    return CaseResult(case, np.array(times), np.array(robot), np.array(agents), np.array(commands), stats, plans)
+
+
+# ---------------------------------------------------------------- the analytic cases
+def _scenario(start: tuple[float, float, float], goal: tuple[float, float], **kw) -> Scenario:
+    return Scenario(name="case", scene_id="plaza", agent_source="synthetic", robot_start=start, goal=goal, robot=RobotLimits(), **kw)
+
+
+def head_on_case(prediction: str = "cv", speed_mps: float = 1.2) -> Case:
+    """(1) A pedestrian walks straight at the robot at ``speed_mps``; ``prediction`` is ``cv`` or ``static``."""
+    walker = polyline_track(np.array([[16.0, 10.0], [-10.0, 10.0]]), speed_mps)
+    return Case(f"head_on_{prediction}", plaza_scene(), _scenario((2.0, 10.0, 0.0), (18.0, 10.0)), [walker], prediction=prediction, duration_s=22.0)
+
+
+def bimodal_case(p_left: float = 0.5, follow: int = 0) -> Case:
+    """(2) A pedestrian walks head-on towards the robot and, about 2.5 m before they would meet, veers 45°
+    to one side (mode 0, "left": -y, up the image) or the other (mode 1, "right": +y); probabilities
+    (p_left, 1 - p_left); the truth is mode ``follow``. Before the fork both branches block the robot's line."""
+    start, heading, speed = np.array([14.0, 10.0]), np.pi, 1.0
+    turn = (np.pi / 4) / 0.8
+    left = turning_track(start, heading, speed, 4.5, +turn, 0.8)  # heading π -> 5π/4: towards -y
+    right = turning_track(start, heading, speed, 4.5, -turn, 0.8)  # heading π -> 3π/4: towards +y
+    modes = [left, right]
+    return Case(
+        f"bimodal_{p_left:.2f}", plaza_scene(), _scenario((3.0, 10.0, 0.0), (18.0, 10.0)),
+        [modes[follow]], [modes], [[p_left, 1.0 - p_left]], "modes", 20.0,
+    )  # fmt: skip
+
+
+def obstacle_case() -> Case:
+    """(3) The goal is behind a building: a 4 m x 8 m block between start and goal, no agents."""
+    scene = plaza_scene(blocks=((8.0, 5.0, 12.0, 15.0),))
+    return Case("behind_obstacle", scene, _scenario((3.0, 10.0, 0.0), (17.0, 10.0)), [], prediction="cv", duration_s=30.0)
+
+
+def overlap_case() -> Case:
+    """(4) An agent stands on top of the robot at the start (infeasible clearance constraints)."""
+    stand = polyline_track(np.array([[3.2, 10.0], [3.2, 10.0]]), 0.0)
+    return Case("overlap", plaza_scene(), _scenario((3.0, 10.0, 0.0), (17.0, 10.0)), [stand], prediction="static", duration_s=2.0)

@@ -1,0 +1,276 @@
+"""``MPCController``: CasADi MPC tracking a global grid path, avoiding multimodal forecasts.
+
+Per episode (``reset``): the robot-radius-inflated coarse grid, one Dijkstra from the goal,
+the reference path from the start and the obstacle-boundary points
+(:mod:`testbed.control.global_path`). The NLP (:mod:`testbed.control.mpc_problem`) is
+built once per shape and reused by every episode.
+
+Per step (``act``):
+
+1. project the robot on the reference path; carrots move along it at ``ref_speed_mps``, each
+   with the path's direction there (heading cost);
+2. fill the fixed agent × mode slots (:mod:`testbed.control.slots`) from the forecast,
+   interpolated onto the MPC grid, and the obstacle slots with the boundary points nearest
+   the previous plan;
+3. warm-start from the previous solution shifted by one simulation step (interpolated in
+   time), solve with the primary solver (FATROP), on failure with the fallback one (IPOPT);
+4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
+   the agents' discs apart (``infeasible_slack_m``), brake along the previous plan: decelerate
+   at the acceleration limit with the previous plan's turn rate. Counted in ``stats``.
+
+Solver choice (``bench_mpc``, 2-core dev box shared with other jobs, N = 16 × 0.3 s, warm
+started, 30 closed-loop solves per row): with 10 agents × 3 modes FATROP took p50 3.9 ms /
+p95 8.2 ms (8.7 iterations) against IPOPT's 37 / 54 ms (15.8 iterations); FATROP is 3–10×
+faster in every configuration, so it is the default and IPOPT (general sparse KKT with MUMPS,
+slower but robust) is the fallback solver.
+
+The command sent for the next simulation step is (v, ω) of the plan after ``dt_s``:
+``v_0 + a_0·dt_s``, ``ω_0 + α_0·dt_s``. All solves run in a frame centred on the robot's
+position (better conditioning far from the image origin).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from testbed.control.base import ControlObservation, Forecast
+from testbed.control.global_path import GlobalPlanner, ObstacleIndex, ReferencePath, build_cost_grid, obstacle_points
+from testbed.control.mpc_options import MPCOptions
+from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
+from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots
+from testbed.robot import RobotLimits
+
+if TYPE_CHECKING:
+    from testbed.scenario import Scenario
+    from testbed.scene import Scene
+
+__all__ = ["MPCController", "MPCOptions"]
+
+
+class MPCController:
+    """Model-predictive controller; see the module docstring. ``stats`` reports solve times and fallbacks."""
+
+    name = "mpc"
+
+    def __init__(self, options: MPCOptions | None = None, **overrides: Any):
+        base = options or MPCOptions()
+        self.options = MPCOptions.from_dict({**_asdict(base), **overrides}) if overrides else base
+        o = self.options
+        solvers = (o.solver,) + ((o.fallback_solver,) if o.fallback_solver not in ("none", o.solver) else ())
+        self.shape = ProblemShape(o.horizon_steps, o.step_s, o.agent_slots, o.static_slots, solvers, o.max_iter, o.tol)
+        self.t_s = o.step_s * np.arange(1, o.horizon_steps + 1)
+        self._problem: MPCProblem | None = None
+        self.limits = RobotLimits()
+        self.dt_s = 0.1
+        self.path: ReferencePath | None = None
+        self._reset_state()
+
+    # ---------------------------------------------------------------- episode
+    def reset(self, scenario: "Scenario", scene: "Scene") -> None:
+        o = self.options
+        self.problem  # build (or fetch from the cache) before the first step
+        self.limits = scenario.robot
+        self.dt_s = float(scenario.dt_s)
+        self.goal = np.asarray(scenario.goal, dtype=float)
+        self._lbx, self._ubx = self.problem.bounds(self.limits)
+        inflate = self.limits.radius_m + o.static_margin_m
+        self.grid = build_cost_grid(scene, o.grid_cell_m, inflate)
+        self.planner = GlobalPlanner(self.grid, self.goal, preferred_clearance_m=max(o.preferred_clearance_m, inflate))
+        self.path = self.planner.path_from(np.asarray(scenario.robot_start[:2], float))
+        self.obstacles = ObstacleIndex(obstacle_points(scene, o.obstacle_spacing_m))
+        self._weights = np.array([getattr(o, n) for n in WEIGHT_NAMES], dtype=float)
+        self._reset_state()
+        self._stats["path_found"] = self.path.found
+        self._stats["path_length_m"] = self.path.length_m
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_problem"] = None  # CasADi solvers stay in their process; rebuilt (cached) on first use
+        return state
+
+    @property
+    def problem(self) -> MPCProblem:
+        if self._problem is None:
+            self._problem = get_problem(self.shape)
+        return self._problem
+
+    def _reset_state(self) -> None:
+        self._s_m = 0.0
+        self._prev: np.ndarray | None = None  # last successful solution (world frame), decision vector
+        self._cold_next = False  # after a failed solve, the next one starts from a cold guess
+        self._prev_time = 0.0
+        self.last_plan: np.ndarray | None = None  # [N+1, 5] world-frame states of the last plan
+        self.last_slots: AgentSlots | None = None
+        self._stats: dict[str, Any] = {
+            "solver": self.options.solver,
+            "fallback_solver": self.options.fallback_solver,
+            "solve_times_ms": [],
+            "iterations": [],
+            "steps": 0,
+            "failures": 0,
+            "rescues": 0,
+            "fallbacks": 0,
+            "infeasible": 0,
+            "over_budget": 0,
+            "reroutes": 0,
+            "used": {"fatrop": 0, "ipopt": 0, "brake": 0},
+            "build_s": self._problem.build_s if self._problem else None,
+        }
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        """Solve times (ms, per step, all solver calls together) and their p50/p95/max, iterations,
+        failures of the primary solver, rescues by the fallback solver, brake fallbacks (with the
+        infeasible and over-budget ones among them), the fallback rate, and ``used``: how many
+        steps' commands came from each solver or from the brake."""
+        s = dict(self._stats)
+        s["solve_times_ms"] = list(s["solve_times_ms"])
+        s["used"] = dict(s["used"])
+        s["iterations"] = list(s["iterations"])
+        s["fallback_rate"] = s["fallbacks"] / s["steps"] if s["steps"] else 0.0
+        times = np.asarray(s["solve_times_ms"])
+        for q, key in ((50, "p50"), (95, "p95")):
+            s[f"solve_ms_{key}"] = float(np.percentile(times, q)) if times.size else None
+        s["solve_ms_max"] = float(times.max()) if times.size else None
+        return s
+
+    # ---------------------------------------------------------------- step
+    def act(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
+        if self.path is None:
+            raise RuntimeError("MPCController.act called before reset(scenario, scene)")
+        o, prob = self.options, self.problem
+        robot = np.asarray(observation.robot, dtype=float)
+        origin = robot[:2].copy()
+        self._stats["steps"] += 1
+
+        carrot_s = self._carrots(robot[:2])
+        carrot = self.path.sample(carrot_s) - origin
+        heading = self.path.tangent(carrot_s)
+        slots = fill_agent_slots(
+            robot[:2], observation, forecast, self.t_s, o.agent_slots, o.max_modes, o.consider_radius_m,
+            o.min_mode_probability, self.limits.radius_m, o.safety_margin_m, self.limits.v_max_mps,
+        )  # fmt: skip
+        self.last_slots = slots
+        guess = self._guess(robot, observation.time_s, carrot_s)
+        plan_xy = guess[prob.x_idx[:, :2]]  # world frame (guess is in world frame)
+        static = self.obstacles.nearest_to(np.vstack([robot[None, :2], plan_xy]), o.static_slots, radius_m=3.0)
+        static_all = np.full((o.static_slots, 2), PARK_OFFSET_M) + origin
+        static_all[: len(static)] = static
+        x_init = np.concatenate([[0.0, 0.0], robot[2:5]])
+        p = prob.pack_params(
+            x_init, carrot, heading, slots.positions - origin, slots.clearance_m, slots.weight, static_all - origin,
+            self.limits.radius_m + o.static_margin_m, self._weights,
+        )  # fmt: skip
+        w0 = self._to_local(guess, origin)
+
+        results = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
+        if not results[-1].ok:
+            self._stats["failures"] += 1
+            if o.fallback_solver != "none" and o.fallback_solver != o.solver:
+                results.append(prob.solve(o.fallback_solver, w0, p, self._lbx, self._ubx))
+                if results[-1].ok:
+                    self._stats["rescues"] += 1
+        elapsed = sum(r.seconds for r in results)
+        self._stats["solve_times_ms"].append(1e3 * elapsed)
+        self._stats["iterations"].append(sum(max(r.iterations, 0) for r in results))
+        sol = results[-1]
+
+        if sol.ok:
+            w = sol.w.copy()
+            w[prob.x_idx[:, 0]] += origin[0]
+            w[prob.x_idx[:, 1]] += origin[1]
+            infeasible = _first_step_violation(w[prob.x_idx[1, :2]], slots) > o.infeasible_slack_m
+            late = elapsed > o.time_budget_s
+            self._prev, self._prev_time = w, observation.time_s  # even a late/infeasible plan warm-starts the next step
+            self._cold_next = False
+            self.last_plan = w[prob.x_idx]
+            if not (infeasible or late):
+                self._stats["used"][sol.solver] += 1
+                a0, alpha0 = w[prob.acc_idx[0]]
+                return self._command(robot, robot[3] + a0 * self.dt_s, robot[4] + alpha0 * self.dt_s)
+            self._stats["infeasible" if infeasible else "over_budget"] += 1
+        else:
+            self._cold_next = True  # keep the last good plan for braking, but warm-start the next solve cold
+        self._stats["fallbacks"] += 1
+        self._stats["used"]["brake"] += 1
+        return self._brake(robot, observation.time_s)
+
+    # ---------------------------------------------------------------- helpers
+    def _carrots(self, xy: np.ndarray) -> np.ndarray:
+        """Arc lengths [N] of the carrots: moving along the reference path ahead of the robot's projection."""
+        o = self.options
+        s, dist = self.path.project(xy, self._s_m)
+        if dist > o.reroute_distance_m:  # far off the path: re-extract it from here (Dijkstra field is reused)
+            self.path = self.planner.path_from(xy)
+            self._stats["reroutes"] += 1
+            s, dist = 0.0, 0.0
+        self._s_m = s
+        speed = min(o.ref_speed_mps, self.limits.v_max_mps)
+        return np.minimum(s + speed * self.t_s, self.path.length_m)
+
+    def _guess(self, robot: np.ndarray, time_s: float, carrot_s: np.ndarray) -> np.ndarray:
+        """World-frame initial guess: the previous solution shifted in time, else the carrots (cold)."""
+        prob, n, o = self.problem, self.options.horizon_steps, self.options
+        w = np.zeros(prob.n_w)
+        t_nodes = o.step_s * np.arange(n + 1)
+        if self._prev is not None and not self._cold_next:
+            shift = time_s - self._prev_time
+            prev = self._prev
+            tq = np.clip(t_nodes + shift, 0.0, t_nodes[-1])
+            states = np.stack([np.interp(tq, t_nodes, prev[prob.x_idx[:, i]]) for i in range(5)], axis=1)
+            acc_t = t_nodes[:-1]
+            tq_u = np.clip(acc_t + shift, 0.0, acc_t[-1])
+            acc = np.stack([np.interp(tq_u, acc_t, prev[prob.acc_idx[:, i]]) for i in range(2)], axis=1)
+            # keep heading continuous with the measured one
+            states[:, 2] += 2 * np.pi * np.round((robot[2] - states[0, 2]) / (2 * np.pi))
+            states[0] = robot[:5]
+        else:  # cold: on the carrots, facing along the path, at the carrot speed
+            states = np.zeros((n + 1, 5))
+            states[0] = robot[:5]
+            s_k = carrot_s
+            states[1:, :2] = self.path.sample(s_k)
+            tangent = self.path.tangent(s_k)
+            th = np.arctan2(tangent[:, 1], tangent[:, 0])
+            states[1:, 2] = th + 2 * np.pi * np.round((robot[2] - th) / (2 * np.pi))
+            states[1:, 3] = np.clip(np.diff(np.concatenate([[0.0], s_k - s_k[0]])) / o.step_s, self.limits.v_min_mps, self.limits.v_max_mps)
+            acc = np.zeros((n, 2))
+        w[prob.x_idx] = states
+        w[prob.acc_idx] = acc
+        return w
+
+    def _to_local(self, w_world: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        w = w_world.copy()
+        w[self.problem.x_idx[:, 0]] -= origin[0]
+        w[self.problem.x_idx[:, 1]] -= origin[1]
+        return w
+
+    def _command(self, robot: np.ndarray, v: float, omega: float) -> tuple[float, float]:
+        lim = self.limits
+        return float(np.clip(v, lim.v_min_mps, lim.v_max_mps)), float(np.clip(omega, -lim.omega_max_radps, lim.omega_max_radps))
+
+    def _brake(self, robot: np.ndarray, time_s: float) -> tuple[float, float]:
+        """Decelerate at the limit, turning as the previous plan did at this time (or easing ω to 0)."""
+        v = max(self.limits.v_min_mps, robot[3] - self.limits.accel_max_mps2 * self.dt_s)
+        if self._prev is not None:
+            t_nodes = self.options.step_s * np.arange(self.options.horizon_steps + 1)
+            omega = float(np.interp(time_s + self.dt_s - self._prev_time, t_nodes, self._prev[self.problem.x_idx[:, 4]]))
+        else:
+            omega = robot[4] - np.sign(robot[4]) * min(abs(robot[4]), self.limits.alpha_max_radps2 * self.dt_s)
+        return self._command(robot, v, omega)
+
+
+def _first_step_violation(p1: np.ndarray, slots: AgentSlots) -> float:
+    """Largest disc-clearance violation (m) at MPC step 1 over the slots of likely modes (weight >= 0.5)."""
+    likely = (slots.agent >= 0) & (slots.weight >= 0.5)
+    if not likely.any():
+        return 0.0
+    d = np.linalg.norm(slots.positions[likely, 0] - p1[None], axis=1)
+    return float(np.max(slots.clearance_m[likely] - d))
+
+
+def _asdict(options: MPCOptions) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    return asdict(options)

@@ -1,0 +1,156 @@
+"""``MPCOptions``: every knob of the MPC, its default and its valid range."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+SOLVERS = ("fatrop", "ipopt")
+
+
+def _range(lo: float, hi: float, lo_open: bool = False) -> tuple[float, float, bool]:
+    return (lo, hi, lo_open)
+
+
+# field -> (lo, hi, lo_open); hi may be inf. Checked in MPCOptions.__post_init__.
+_RANGES: dict[str, tuple[float, float, bool]] = {
+    "horizon_steps": _range(5, 60),
+    "step_s": _range(0.05, 1.0),
+    "max_agents": _range(0, 64),
+    "max_modes": _range(1, 20),
+    "static_slots": _range(0, 64),
+    "consider_radius_m": _range(0.0, math.inf, True),
+    "min_mode_probability": _range(0.0, 1.0),
+    "safety_margin_m": _range(0.0, 2.0),
+    "static_margin_m": _range(0.0, 1.0),
+    "ref_speed_mps": _range(0.0, 5.0, True),
+    "max_iter": _range(1, 1000),
+    "tol": _range(1e-10, 1.0),
+    "time_budget_s": _range(0.0, math.inf, True),
+    "infeasible_slack_m": _range(0.0, math.inf, True),
+    "grid_cell_m": _range(0.02, 2.0),
+    "preferred_clearance_m": _range(0.0, 10.0),
+    "obstacle_spacing_m": _range(0.02, 2.0),
+    "reroute_distance_m": _range(0.0, math.inf, True),
+    "w_track": _range(0.0, math.inf),
+    "w_terminal": _range(0.0, math.inf),
+    "w_heading": _range(0.0, math.inf),
+    "w_accel": _range(0.0, math.inf),
+    "w_alpha": _range(0.0, math.inf),
+    "w_omega": _range(0.0, math.inf),
+    "w_proximity": _range(0.0, math.inf),
+    "proximity_length_m": _range(0.0, 10.0, True),
+    "w_slack": _range(0.0, math.inf, True),
+    "w_static_slack": _range(0.0, math.inf, True),
+    "min_slack_weight": _range(0.0, 1.0, True),
+}
+
+
+@dataclass(frozen=True)
+class MPCOptions:
+    """Options of :class:`testbed.control.mpc.MPCController` (``load_controller('mpc', **options)``).
+
+    Structural options (``horizon_steps``, ``step_s``, ``max_agents``, ``max_modes``,
+    ``static_slots``, ``solver``, ``fallback_solver``, ``max_iter``, ``tol``) fix the
+    NLP, which is built once and cached per process; everything else only changes its
+    parameters.
+
+    Attributes:
+        horizon_steps: N, number of MPC steps (16 × 0.3 s = 4.8 s, the forecast horizon).
+        step_s: MPC step (the forecast's 0.4 s grid is interpolated onto it).
+        max_agents: agents with constraint slots (nearest first); slots = max_agents × max_modes.
+        max_modes: modes per agent (most likely first) given a slot.
+        static_slots: obstacle-boundary points (nearest to the previous plan) constrained per step.
+        consider_radius_m: agents farther than this from the robot get no slot.
+        min_mode_probability: modes below this probability get no slot (an agent's most likely mode always does).
+        safety_margin_m: required surface clearance to agents (robot and agent radii added).
+        static_margin_m: required clearance to obstacles beyond the robot radius; also inflates the grid.
+        ref_speed_mps: speed of the carrot along the reference path (clipped to the robot's v_max).
+        solver: primary NLP solver, ``fatrop`` (default, fastest here) or ``ipopt``.
+        fallback_solver: tried when the primary one fails: ``ipopt``, ``fatrop`` or ``none``.
+        max_iter: iteration limit of each solver.
+        tol: solver convergence tolerance.
+        time_budget_s: wall-clock budget of one step's solves; a solve over it counts as late and the
+            brake fallback acts (the solution still warm-starts the next step).
+        infeasible_slack_m: a solution whose agent-constraint violation in the first MPC step exceeds this
+            (the robot cannot keep its discs apart) is treated as infeasible: the brake fallback acts.
+        grid_cell_m: cell of the coarse grid for the global path.
+        preferred_clearance_m: the grid path pays extra within this distance of walls.
+        obstacle_spacing_m: spacing of the obstacle-boundary points.
+        reroute_distance_m: re-extract the global path from the robot when it is this far from it.
+        w_track: weight of the squared distance to the carrot, per step.
+        w_terminal: extra weight of the squared distance to the last carrot.
+        w_heading: weight of the heading misalignment 1 - cos(θ - path direction at the carrot), per step.
+        w_accel: weight of acceleration² (control effort / rate of v).
+        w_alpha: weight of angular acceleration² (rate of ω).
+        w_omega: weight of ω² (turning effort).
+        w_proximity: weight of the probability-weighted proximity cost exp(-(d - d_min)/proximity_length_m).
+        proximity_length_m: decay length of the proximity cost.
+        w_slack: penalty on the (probability-weighted) agent-constraint slack, linear + quadratic.
+        w_static_slack: penalty on the obstacle-constraint slack, linear + quadratic.
+        min_slack_weight: floor of a mode's relative probability in the slack scaling (a mode with
+            relative probability w may be violated by slack / max(w, min_slack_weight)).
+    """
+
+    horizon_steps: int = 16
+    step_s: float = 0.3
+    max_agents: int = 10
+    max_modes: int = 3
+    static_slots: int = 12
+    consider_radius_m: float = 8.0
+    min_mode_probability: float = 0.02
+    safety_margin_m: float = 0.2
+    static_margin_m: float = 0.1
+    ref_speed_mps: float = 1.0
+    solver: str = "fatrop"
+    fallback_solver: str = "ipopt"
+    max_iter: int = 100
+    tol: float = 1e-4
+    time_budget_s: float = 0.1
+    infeasible_slack_m: float = 0.15
+    grid_cell_m: float = 0.2
+    preferred_clearance_m: float = 1.0
+    obstacle_spacing_m: float = 0.2
+    reroute_distance_m: float = 2.0
+    w_track: float = 1.0
+    w_terminal: float = 5.0
+    w_heading: float = 0.2
+    w_accel: float = 0.2
+    w_alpha: float = 0.05
+    w_omega: float = 0.1
+    w_proximity: float = 1.0
+    proximity_length_m: float = 0.3
+    w_slack: float = 1000.0
+    w_static_slack: float = 1000.0
+    min_slack_weight: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("horizon_steps", "max_agents", "max_modes", "static_slots", "max_iter"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"MPCOptions.{name} must be an int, got {value!r}")
+        for name, (lo, hi, lo_open) in _RANGES.items():
+            value = getattr(self, name)
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)
+            ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
+            if not ok:
+                bracket = "(" if lo_open else "["
+                raise ValueError(f"MPCOptions.{name} = {value!r} is out of range; valid: {bracket}{lo}, {hi}]")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"MPCOptions.solver = {self.solver!r} is out of range; valid: {SOLVERS}")
+        if self.fallback_solver not in SOLVERS + ("none",):
+            raise ValueError(f"MPCOptions.fallback_solver = {self.fallback_solver!r} is out of range; valid: {SOLVERS + ('none',)}")
+
+    @property
+    def agent_slots(self) -> int:
+        return self.max_agents * self.max_modes
+
+    @classmethod
+    def from_dict(cls, options: dict[str, Any]) -> "MPCOptions":
+        """Build from keyword options; an unknown key is a ValueError listing the valid ones."""
+        valid = [f.name for f in fields(cls)]
+        unknown = sorted(set(options) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown MPC option(s) {unknown}; valid options: {valid}")
+        return cls(**options)

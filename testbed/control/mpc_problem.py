@@ -1,0 +1,243 @@
+"""The MPC's nonlinear program, built once per shape with CasADi ``nlpsol`` (FATROP and IPOPT).
+
+Decision variables, in stage order (what FATROP's ``structure_detection: auto`` needs)::
+
+    x_0 u_0 | x_1 u_1 | ... | x_{N-1} u_{N-1} | x_N u_N
+    x_k = (px, py, θ, v, ω)           u_0 = (a, α)
+    u_k = (a, α, s_agent, s_static)   u_N = (s_agent, s_static)      (k = 1..N-1)
+
+Constraints, in stage order: the dynamics gap ``x_1 - F(x_0, u_0)``, the initial state
+``x_0 - x_init``, then for k = 1..N-1 the gap ``x_{k+1} - F(x_k, u_k)`` followed by stage
+k's path constraints, and finally stage N's path constraints. Path constraints of stage k:
+
+* agent slot j:  ``‖p_k − a_{j,k}‖ + s_agent,k / max(w_j, w_min) ≥ d_j``  — one slack per stage
+  shared by the slots, scaled by each mode's relative probability ``w_j`` (a rare mode may be
+  violated more for the same slack, i.e. the penalty is probability-weighted);
+* obstacle slot i:  ``‖p_k − o_i‖ + s_static,k ≥ d_static``.
+
+Speed, turn rate, acceleration limits and ``s ≥ 0`` are variable bounds. The cost sums, per
+stage, the squared distance to the carrot point, the heading misalignment with the path
+``1 - cos(θ_k - ψ_k)`` (it gives a turn-on-the-spot gradient where v = 0), control effort/rate (a², α², ω²), the
+probability-weighted proximity cost ``w_j · exp(-(‖p_k − a_{j,k}‖ − d_j) / ℓ)`` and the slack
+penalties ``W (s + s²)``; no term couples two stages. ``F`` is one RK4 step of the unicycle
+with (a, α) held over ``step_s``.
+
+Everything that changes per step is a parameter (``p``), so the NLP is built once; solvers
+are cached per shape in the process (:func:`get_problem`).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from testbed.robot import RobotLimits
+
+NX = 5
+WEIGHT_NAMES = (
+    "w_track", "w_terminal", "w_heading", "w_accel", "w_alpha", "w_omega", "w_proximity",
+    "proximity_length_m", "w_slack", "w_static_slack", "min_slack_weight",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ProblemShape:
+    """What fixes the NLP's dimensions and solver settings.
+
+    Attributes:
+        horizon_steps: N.
+        step_s: MPC step.
+        agent_slots: S, agent × mode constraint slots.
+        static_slots: O, obstacle-point constraint slots.
+        solvers: solver plugins to build (``fatrop``, ``ipopt``).
+        max_iter: iteration limit.
+        tol: convergence tolerance.
+    """
+
+    horizon_steps: int
+    step_s: float
+    agent_slots: int
+    static_slots: int
+    solvers: tuple[str, ...] = ("fatrop", "ipopt")
+    max_iter: int = 100
+    tol: float = 1e-4
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """One solver call. Attributes: ok, w (decision vector), iterations, status, seconds, solver."""
+
+    ok: bool
+    w: np.ndarray
+    iterations: int
+    status: str
+    seconds: float
+    solver: str
+
+
+def _rk4(x: ca.SX, u: ca.SX, dt: float) -> ca.SX:
+    def f(s: ca.SX) -> ca.SX:
+        return ca.vertcat(s[3] * ca.cos(s[2]), s[3] * ca.sin(s[2]), s[4], u[0], u[1])
+
+    k1 = f(x)
+    k2 = f(x + dt / 2 * k1)
+    k3 = f(x + dt / 2 * k2)
+    k4 = f(x + dt * k3)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+class MPCProblem:
+    """The NLP of one :class:`ProblemShape` with its solvers and index maps."""
+
+    def __init__(self, shape: ProblemShape):
+        t0 = time.perf_counter()
+        self.shape = shape
+        n, s_n, o_n = shape.horizon_steps, shape.agent_slots, shape.static_slots
+        # ---- parameters
+        x_init = ca.SX.sym("x_init", NX)
+        carrot = ca.SX.sym("carrot", 2, n)  # column k-1 = carrot of stage k
+        heading = ca.SX.sym("heading", 2, n)  # (cos, sin) of the path direction at the carrot
+        agent = ca.SX.sym("agent", 2 * n, s_n)  # column j = slot j, rows (x1, y1, x2, y2, ...)
+        agent_d = ca.SX.sym("agent_d", s_n)
+        agent_w = ca.SX.sym("agent_w", s_n)
+        static = ca.SX.sym("static", 2, o_n)
+        static_d = ca.SX.sym("static_d")
+        wts = dict(zip(WEIGHT_NAMES, ca.vertsplit(ca.SX.sym("weights", len(WEIGHT_NAMES)))))
+        params = [x_init, carrot, heading, agent, agent_d, agent_w, static, static_d, ca.vertcat(*wts.values())]
+        self.param_sizes = [int(p.numel()) for p in params]
+        p_all = ca.vertcat(*[ca.vec(p) for p in params])
+
+        # ---- decision variables in stage order
+        xs = [ca.SX.sym(f"x{k}", NX) for k in range(n + 1)]
+        us = [ca.SX.sym("u0", 2)] + [ca.SX.sym(f"u{k}", 4) for k in range(1, n)] + [ca.SX.sym(f"u{n}", 2)]
+        layout: list[ca.SX] = []
+        for k in range(n + 1):
+            layout += [xs[k], us[k]]
+        w_all = ca.vertcat(*layout)
+        offsets = np.cumsum([0] + [int(v.numel()) for v in layout])
+        self.n_w = int(offsets[-1])
+        self.x_idx = np.array([offsets[2 * k] + np.arange(NX) for k in range(n + 1)])  # [N+1, 5]
+        self.acc_idx = np.array([offsets[2 * k + 1] + np.arange(2) for k in range(n)])  # [N, 2] (a, α) of u_0..u_{N-1}
+        slack_off = [offsets[2 * k + 1] + (2 if k < n else 0) for k in range(1, n + 1)]
+        self.slack_idx = np.array([[o, o + 1] for o in slack_off])  # [N, 2] slacks of stages 1..N
+
+        # ---- constraints (stage order) and cost
+        g, eq, cost = [], [], 0
+        inv_w = 1.0 / ca.fmax(agent_w, wts["min_slack_weight"])
+        for k in range(n + 1):
+            if k < n:
+                g.append(xs[k + 1] - _rk4(xs[k], us[k][:2], shape.step_s))
+                eq += [True] * NX
+                cost += wts["w_accel"] * us[k][0] ** 2 + wts["w_alpha"] * us[k][1] ** 2
+            if k == 0:
+                g.append(xs[0] - x_init)
+                eq += [True] * NX
+                continue
+            pos = xs[k][:2]
+            s_agent, s_static = (us[k][2], us[k][3]) if k < n else (us[k][0], us[k][1])
+            track_w = wts["w_track"] + (wts["w_terminal"] if k == n else 0)
+            cost += track_w * ca.sumsqr(pos - carrot[:, k - 1]) + wts["w_omega"] * xs[k][4] ** 2
+            align = ca.cos(xs[k][2]) * heading[0, k - 1] + ca.sin(xs[k][2]) * heading[1, k - 1]
+            cost += wts["w_heading"] * (1 - align)
+            if s_n:
+                dx = pos[0] - agent[2 * (k - 1), :].T
+                dy = pos[1] - agent[2 * (k - 1) + 1, :].T
+                d = ca.sqrt(dx**2 + dy**2 + 1e-6)
+                g.append(d + s_agent * inv_w - agent_d)
+                eq += [False] * s_n
+                cost += wts["w_proximity"] * ca.dot(agent_w, ca.exp(-(d - agent_d) / wts["proximity_length_m"]))
+            if o_n:
+                d = ca.sqrt((pos[0] - static[0, :].T) ** 2 + (pos[1] - static[1, :].T) ** 2 + 1e-6)
+                g.append(d + s_static - static_d)
+                eq += [False] * o_n
+            cost += wts["w_slack"] * (s_agent + s_agent**2) + wts["w_static_slack"] * (s_static + s_static**2)
+        g_all = ca.vertcat(*g)
+        self.lbg = np.zeros(g_all.numel())
+        self.ubg = np.where(np.asarray(eq), 0.0, np.inf)
+        nlp = {"x": w_all, "p": p_all, "f": cost, "g": g_all}
+        self.solvers: dict[str, ca.Function] = {}
+        for name in shape.solvers:
+            self.solvers[name] = ca.nlpsol(f"mpc_{name}", name, nlp, _solver_options(name, shape, eq))
+        self.build_s = time.perf_counter() - t0
+
+    # ---- packing helpers
+    def pack_params(self, x_init, carrot, heading, agent, agent_d, agent_w, static, static_d, weights) -> np.ndarray:
+        """Parameter vector. carrot [N, 2], heading [N, 2] unit vectors, agent [S, N, 2], static [O, 2] (solve frame)."""
+        n = self.shape.horizon_steps
+        parts = [
+            np.asarray(x_init, float).ravel(),
+            np.asarray(carrot, float).reshape(n, 2).ravel(),  # column-major of [2, N] == row-major of [N, 2]
+            np.asarray(heading, float).reshape(n, 2).ravel(),
+            np.asarray(agent, float).reshape(-1, 2 * n).ravel(),  # [2N, S] column-major == [S, 2N] row-major
+            np.asarray(agent_d, float).ravel(),
+            np.asarray(agent_w, float).ravel(),
+            np.asarray(static, float).reshape(-1, 2).ravel(),
+            np.atleast_1d(np.asarray(static_d, float)),
+            np.asarray(weights, float).ravel(),
+        ]
+        for part, size in zip(parts, self.param_sizes):
+            assert part.size == size, (part.size, size)
+        return np.concatenate(parts)
+
+    def bounds(self, limits: RobotLimits) -> tuple[np.ndarray, np.ndarray]:
+        """(lbx, ubx): speed and turn-rate limits on x_1..x_N, acceleration limits, slacks ≥ 0."""
+        lbx = np.full(self.n_w, -np.inf)
+        ubx = np.full(self.n_w, np.inf)
+        lbx[self.x_idx[1:, 3]], ubx[self.x_idx[1:, 3]] = limits.v_min_mps, limits.v_max_mps
+        lbx[self.x_idx[1:, 4]], ubx[self.x_idx[1:, 4]] = -limits.omega_max_radps, limits.omega_max_radps
+        lbx[self.acc_idx[:, 0]], ubx[self.acc_idx[:, 0]] = -limits.accel_max_mps2, limits.accel_max_mps2
+        lbx[self.acc_idx[:, 1]], ubx[self.acc_idx[:, 1]] = -limits.alpha_max_radps2, limits.alpha_max_radps2
+        lbx[self.slack_idx.ravel()] = 0.0
+        return lbx, ubx
+
+    def solve(self, solver: str, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> SolveResult:
+        """One solver call; never raises for a numerical failure (``ok`` is False instead)."""
+        fn = self.solvers[solver]
+        t0 = time.perf_counter()
+        try:
+            out = fn(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
+            st = fn.stats()
+            w = np.asarray(out["x"], dtype=float).ravel()
+            ok = bool(st.get("success", False)) and bool(np.isfinite(w).all())
+            status = str(st.get("return_status", ""))
+            iters = int(st.get("iter_count", -1))
+        except RuntimeError as err:  # evaluation errors (NaN/inf in functions) surface as RuntimeError
+            w, ok, status, iters = np.full(self.n_w, np.nan), False, f"error: {str(err).splitlines()[-1][:120]}", -1
+        return SolveResult(ok, w, iters, status, time.perf_counter() - t0, solver)
+
+
+def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dict:
+    common: dict = {"print_time": False, "verbose_init": False}
+    if name == "fatrop":
+        return {
+            **common,
+            "expand": True,
+            "structure_detection": "auto",
+            "equality": equality,
+            "debug": False,
+            "fatrop": {"print_level": 0, "max_iter": shape.max_iter, "tol": shape.tol, "mu_init": 1e-2, "bound_push": 1e-3},
+        }
+    if name == "ipopt":
+        return {
+            **common,
+            "ipopt": {
+                "print_level": 0,
+                "sb": "yes",
+                "max_iter": shape.max_iter,
+                "tol": shape.tol,
+                "acceptable_tol": 10 * shape.tol,
+                "acceptable_iter": 5,
+                "mu_strategy": "adaptive",
+            },
+        }
+    raise ValueError(f"unknown solver {name!r}; valid: ('fatrop', 'ipopt')")
+
+
+@functools.lru_cache(maxsize=16)
+def get_problem(shape: ProblemShape) -> MPCProblem:
+    """The process-wide cached :class:`MPCProblem` of ``shape`` (built on first use)."""
+    return MPCProblem(shape)

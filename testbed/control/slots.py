@@ -1,0 +1,133 @@
+"""Fixed-size agent × mode slots for the MPC (the NLP never changes shape).
+
+Each step the agents within ``consider_radius_m`` are taken nearest first; for each, its
+modes with probability >= ``min_probability`` (most likely first, at most ``max_modes``)
+fill the next slots until ``n_slots`` are used. Each slot carries the mode's positions on the
+MPC time grid (``Forecast.positions_at``), the required centre distance
+``robot_radius + agent_radius + margin`` and a weight = the mode's probability relative to
+the agent's most likely mode (1 for the most likely mode, 0.05/0.95 ≈ 0.05 for a rare one).
+
+The constraint only holds at the MPC steps, ``step_s`` apart; between two steps the relative
+motion covers up to ``2h = (v_agent + v_robot_max) · step_s``. Enforcing the distance
+``sqrt(d² + h²)`` at the steps keeps ``d`` in between (for straight relative motion), so each
+slot's clearance is inflated that way (≈ 6 cm for a 1.2 m/s head-on pedestrian at 0.3 s steps).
+Unused slots are parked far away with weight 0. An observed agent without a valid forecast
+gets one slot, predicted to stay where it is, with weight 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from testbed.control.base import ControlObservation, Forecast
+
+PARK_OFFSET_M = 1.0e3  # parked slots sit this far from the robot (in x and y)
+
+
+@dataclass(frozen=True)
+class AgentSlots:
+    """Slot contents for one MPC solve (S = number of slots, N = horizon steps).
+
+    Attributes:
+        positions: float [S, N, 2] predicted positions at the MPC steps 1..N (metres).
+        clearance_m: float [S] required centre-to-centre distance (0 for parked slots).
+        weight: float [S] relative mode probability in [0, 1] (0 for parked slots).
+        agent: int [S] observation slot of the agent, -1 when parked.
+        mode: int [S] mode index, -1 when parked or for an agent without a forecast.
+    """
+
+    positions: np.ndarray
+    clearance_m: np.ndarray
+    weight: np.ndarray
+    agent: np.ndarray
+    mode: np.ndarray
+
+    @property
+    def n_used(self) -> int:
+        return int((self.agent >= 0).sum())
+
+
+def fill_agent_slots(
+    robot_xy: np.ndarray,
+    observation: ControlObservation,
+    forecast: Forecast,
+    t_s: np.ndarray,
+    n_slots: int,
+    max_modes: int,
+    consider_radius_m: float,
+    min_probability: float,
+    robot_radius_m: float,
+    margin_m: float,
+    robot_speed_max_mps: float = 0.0,
+) -> AgentSlots:
+    """Fill ``n_slots`` agent × mode slots for MPC step times ``t_s`` [N] (seconds from now)."""
+    n = len(t_s)
+    step_s = float(t_s[1] - t_s[0]) if n > 1 else float(t_s[0])
+    robot_xy = np.asarray(robot_xy, dtype=float)
+    positions = np.tile(robot_xy + PARK_OFFSET_M, (n_slots, n, 1))
+    clearance = np.zeros(n_slots)
+    weight = np.zeros(n_slots)
+    agent = np.full(n_slots, -1)
+    mode = np.full(n_slots, -1)
+    if n_slots == 0:
+        return AgentSlots(positions, clearance, weight, agent, mode)
+
+    obs_pos = np.asarray(observation.agent_positions, dtype=float).reshape(-1, 2)
+    m_obs = len(obs_pos)
+    m_fc = len(forecast.valid)
+    m = max(m_obs, m_fc)
+    current = np.full((m, 2), np.nan)
+    current[:m_obs] = obs_pos
+    has_fc = np.zeros(m, dtype=bool)
+    future = None
+    if m_fc:
+        has_fc[:m_fc] = np.asarray(forecast.valid, dtype=bool)
+        future = forecast.positions_at(t_s)  # [M, K, N, 2]
+        now = forecast.positions_at(np.zeros(1))[:, :, 0]  # [M, K, 2]
+        # where the observation has no position, use the forecast's (mode 0) position now
+        fill = has_fc[:m_fc] & ~np.isfinite(current[:m_fc]).all(axis=1)
+        current[:m_fc][fill] = now[fill, 0]
+    radius = np.full(m, 0.3)
+    r_obs = np.asarray(observation.agent_radius_m, dtype=float).ravel()
+    radius[: len(r_obs)] = np.where(np.isfinite(r_obs), r_obs, 0.3)
+    if m_fc:
+        r_fc = np.asarray(forecast.radius_m, dtype=float).ravel()
+        use = has_fc[:m_fc] & np.isfinite(r_fc)
+        radius[:m_fc][use] = r_fc[use]
+
+    dist = np.linalg.norm(current - robot_xy[None], axis=1)
+    known = np.isfinite(dist) & (dist <= consider_radius_m)
+    order = [i for i in np.argsort(np.where(known, dist, np.inf), kind="stable") if known[i]]
+
+    s = 0
+    for i in order:
+        if s >= n_slots:
+            break
+        picks: list[tuple[int, float, np.ndarray]] = []
+        if has_fc[i] and future is not None:
+            probs = np.asarray(forecast.probabilities[i], dtype=float)
+            traj_ok = np.isfinite(future[i]).all(axis=(1, 2))
+            p = np.where(traj_ok & np.isfinite(probs), probs, -1.0)
+            ranked = np.argsort(-p, kind="stable")
+            p_max = p[ranked[0]]
+            for k in ranked[:max_modes]:
+                if p[k] < 0 or (p[k] < min_probability and k != ranked[0]):
+                    continue
+                picks.append((int(k), float(p[k] / p_max) if p_max > 0 else 1.0, future[i, k]))
+        if not picks:  # observed but not (validly) forecast: assume it stays put
+            picks = [(-1, 1.0, np.tile(current[i], (n, 1)))]
+        for k, w, traj in picks:
+            if s >= n_slots:
+                break
+            positions[s] = traj
+            d = robot_radius_m + radius[i] + margin_m
+            v_agent = float(np.linalg.norm(np.diff(traj, axis=0), axis=1).max() / step_s) if n > 1 else 0.0
+            h = 0.5 * (v_agent + robot_speed_max_mps) * step_s
+            clearance[s] = np.sqrt(d * d + h * h)
+            weight[s] = w
+            agent[s] = i
+            mode[s] = k
+            s += 1
+    return AgentSlots(positions, clearance, weight, agent, mode)

@@ -1,0 +1,219 @@
+"""MPC on analytic cases (no SDD): a tiny closed loop with scripted agents and hand-made forecasts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from testbed.control import cases, load_controller
+from testbed.control.base import ControlObservation, Forecast
+from testbed.control.mpc import MPCController, MPCOptions
+from testbed.control.mpc_problem import get_problem
+
+MARGIN = MPCOptions().safety_margin_m
+TOL_M = 0.01  # numerical tolerance of the solver on an active clearance constraint
+
+
+@pytest.fixture(scope="module")
+def mpc() -> MPCController:
+    return MPCController()
+
+
+@pytest.fixture(scope="module")
+def head_on(mpc):
+    cv = cases.run_case(cases.head_on_case("cv"), mpc)
+    static = cases.run_case(cases.head_on_case("static"), mpc)
+    return cv, static
+
+
+def test_head_on_cv_prediction_passes_with_margin(head_on):
+    cv, _ = head_on
+    assert cv.surface_distance().min() >= MARGIN - TOL_M
+    assert cv.reached_goal()
+    assert cv.stats["fallbacks"] == 0
+
+
+def test_head_on_static_prediction_comes_closer(head_on):
+    cv, static = head_on
+    assert static.surface_distance().min() < cv.surface_distance().min() - 0.1
+    assert static.surface_distance().min() < MARGIN  # with a "stays put" forecast the robot is surprised
+
+
+@pytest.mark.parametrize("p_left", [0.5, 0.05, 0.95])
+def test_bimodal_keeps_clear_of_likely_branches(mpc, p_left):
+    res = cases.run_case(cases.bimodal_case(p_left, follow=0 if p_left >= 0.5 else 1), mpc)
+    probs = res.case.probs[0]
+    for mode, p in enumerate(probs):
+        if p >= 0.5:
+            assert res.branch_distance(0, mode) >= MARGIN - TOL_M, (mode, p)
+    assert res.reached_goal()
+
+
+def test_bimodal_rare_branch_is_weighted_less(mpc):
+    even = cases.run_case(cases.bimodal_case(0.5, follow=0), mpc)
+    skewed = cases.run_case(cases.bimodal_case(0.05, follow=1), mpc)  # left (head-on side) is the rare one
+    assert even.branch_distance(0, 0) >= MARGIN - TOL_M and even.branch_distance(0, 1) >= MARGIN - TOL_M
+    assert skewed.branch_distance(0, 0) < even.branch_distance(0, 0)
+
+
+def test_goal_behind_obstacle_goes_around(mpc):
+    res = cases.run_case(cases.obstacle_case(), mpc)
+    assert res.reached_goal()
+    assert res.obstacle_clearance() >= MPCOptions().static_margin_m - TOL_M
+    assert mpc.path is not None and mpc.path.found
+    assert mpc.path.length_m > 15.0  # longer than the straight 14 m: around the block
+
+
+@pytest.mark.parametrize("theta", [np.pi, -np.pi / 2])
+def test_turns_on_the_spot_when_facing_away(mpc, theta):
+    case = cases.obstacle_case()
+    case.scenario = case.scenario.with_(robot_start=(3.0, 10.0, theta))
+    res = cases.run_case(case, mpc)
+    assert res.reached_goal() and res.stats["fallbacks"] == 0
+
+
+def test_infeasible_start_falls_back_without_exception(mpc):
+    res = cases.run_case(cases.overlap_case(), mpc)
+    st = res.stats
+    assert st["fallbacks"] > 0 and st["infeasible"] > 0
+    assert np.isfinite(res.commands).all()
+    assert (res.commands[:, 0] <= 1e-9).all()  # braking from rest: it stays stopped
+
+
+def test_solver_failure_counts_and_brakes():
+    ctrl = MPCController(MPCOptions(max_iter=1))  # neither solver can converge in one iteration
+    case = cases.head_on_case("cv")
+    case.duration_s = 2.0
+    res = cases.run_case(case, ctrl)
+    st = res.stats
+    assert st["failures"] == st["steps"] and st["fallbacks"] == st["steps"] and st["rescues"] == 0
+    assert st["used"]["brake"] == st["steps"]
+    assert np.isfinite(res.commands).all() and (res.commands[:, 0] == 0).all()
+
+
+def test_brake_fallback_decelerates_along_previous_plan(mpc, monkeypatch):
+    """Solve normally for 3 s, then make every solve fail: v drops at the acceleration limit, ω follows the old plan."""
+    from testbed.control.mpc_problem import SolveResult
+
+    case = cases.obstacle_case()  # the path turns, so the previous plan has ω != 0
+    sc = case.scenario
+    mpc.reset(sc, case.scene)
+    state = cases.RobotState(*sc.robot_start)
+    goal = np.asarray(sc.goal)
+    empty = (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+    for n in range(30):
+        v, w = mpc.act(cases.ControlObservation(n * sc.dt_s, state.as_array(), goal, *empty), Forecast.empty())
+        state = cases.step_unicycle(state, *cases.clip_command(sc.robot, state, v, w, sc.dt_s)[:2], sc.dt_s)
+    plan = mpc.last_plan.copy()
+    monkeypatch.setattr(type(mpc.problem), "solve", lambda self, name, w0, *a: SolveResult(False, np.full_like(w0, np.nan), 1, "forced", 0.0, name))
+    before = mpc.stats["fallbacks"]
+    t0 = 30 * sc.dt_s
+    v, w = mpc.act(cases.ControlObservation(t0, state.as_array(), goal, *empty), Forecast.empty())
+    assert mpc.stats["fallbacks"] == before + 1
+    assert v == pytest.approx(max(0.0, state.v_mps - sc.robot.accel_max_mps2 * sc.dt_s))
+    t_nodes = mpc.options.step_s * np.arange(mpc.options.horizon_steps + 1)
+    assert w == pytest.approx(np.interp(sc.dt_s + sc.dt_s, t_nodes, plan[:, 4]))  # plan issued one step earlier
+
+
+def test_fallback_solver_rescues_primary_failure(mpc, monkeypatch):
+    real = type(mpc.problem).solve
+    calls = []
+
+    def flaky(self, name, *args):
+        calls.append(name)
+        res = real(self, name, *args)
+        return res if name == "ipopt" else res.__class__(False, res.w, res.iterations, "forced", res.seconds, name)
+
+    monkeypatch.setattr(type(mpc.problem), "solve", flaky)
+    case = cases.head_on_case("cv")
+    case.duration_s = 1.0
+    st = cases.run_case(case, mpc).stats
+    assert st["failures"] == st["rescues"] == st["used"]["ipopt"] == st["steps"] and st["fallbacks"] == 0, st
+    assert calls[:2] == ["fatrop", "ipopt"]
+
+
+def test_nan_and_missing_forecasts_do_not_break_it(mpc):
+    case = cases.head_on_case("cv")
+    sc = case.scenario
+    mpc.reset(sc, case.scene)
+    traj = np.zeros((3, 2, 13, 2)) + [[[[6.0, 10.0]]], [[[8.0, 11.0]]], [[[np.nan, np.nan]]]]
+    traj[0, 1] = np.nan  # one mode of agent 0 is NaN
+    fc = Forecast(traj, np.array([[0.5, 0.5], [1.0, 0.0], [0.5, 0.5]]), np.full(3, 0.3), np.array([True, True, False]))
+    pos = np.array([[6.0, 10.0], [8.0, 11.0], [np.nan, np.nan]])
+    obs = ControlObservation(0.0, np.array([3.0, 10.0, 0.0, 0.5, 0.0]), np.array(sc.goal), pos, np.zeros((3, 2)), np.full(3, 0.3))
+    v, w = mpc.act(obs, fc)
+    assert np.isfinite([v, w]).all()
+    assert mpc.last_slots.n_used == 2
+
+
+def test_pickles_without_solver(mpc):
+    import pickle
+
+    clone = pickle.loads(pickle.dumps(mpc))
+    assert clone.options == mpc.options and clone.problem is mpc.problem
+
+
+def test_time_budget_counts_late_solves_as_fallbacks():
+    ctrl = MPCController(MPCOptions(time_budget_s=1e-7))
+    res = cases.run_case(cases.overlap_case(), ctrl)
+    assert res.stats["over_budget"] + res.stats["infeasible"] == res.stats["fallbacks"] == res.stats["steps"]
+
+
+def test_deterministic(mpc):
+    a = cases.run_case(cases.head_on_case("cv"), mpc)
+    b = cases.run_case(cases.head_on_case("cv"), MPCController())
+    np.testing.assert_array_equal(a.commands, b.commands)
+
+
+def test_nlp_built_once_and_shared(mpc):
+    before = get_problem.cache_info()
+    other = MPCController()
+    cases.run_case(cases.overlap_case(), other)
+    after = get_problem.cache_info()
+    assert other.problem is mpc.problem
+    assert after.misses == before.misses
+
+
+def test_stats_report(mpc):
+    st = mpc.stats
+    for key in ("solver", "solve_times_ms", "failures", "fallbacks", "fallback_rate", "solve_ms_p95", "iterations"):
+        assert key in st
+    assert st["solver"] == "fatrop" and st["fallback_solver"] == "ipopt"
+    assert len(st["solve_times_ms"]) == st["steps"]
+    assert sum(st["used"].values()) == st["steps"]
+
+
+def test_solver_is_silent(capfd):
+    ctrl = MPCController(MPCOptions(solver="ipopt", fallback_solver="fatrop", max_agents=2, max_modes=1))
+    cases.run_case(cases.overlap_case(), ctrl)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+def test_act_before_reset_raises():
+    with pytest.raises(RuntimeError, match="reset"):
+        MPCController().act(
+            ControlObservation(0.0, np.zeros(5), np.ones(2), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)), Forecast.empty()
+        )
+
+
+def test_load_controller_builds_options_from_scenario_options():
+    sc = cases.head_on_case().scenario.with_(controller_options=(("safety_margin_m", 0.3), ("max_agents", 4)))
+    ctrl = load_controller("mpc", **sc.options)
+    assert isinstance(ctrl, MPCController)
+    assert ctrl.options.safety_margin_m == 0.3 and ctrl.options.agent_slots == 4 * 3
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("horizon_steps", 2), ("step_s", 0.0), ("safety_margin_m", -0.1), ("max_modes", 0), ("w_slack", 0.0),
+     ("solver", "qrqp"), ("fallback_solver", "osqp"), ("horizon_steps", 20.0), ("min_mode_probability", float("nan"))],
+)  # fmt: skip
+def test_options_validated(field, value):
+    with pytest.raises(ValueError, match=field):
+        MPCOptions(**{field: value})
+
+
+def test_unknown_option_lists_valid_ones():
+    with pytest.raises(ValueError, match="valid options.*horizon_steps"):
+        load_controller("mpc", horizon=10)
