@@ -190,3 +190,11 @@ def scenario_meta(scenario: Scenario) -> dict:
     d = asdict(scenario)
     d["controller_options"] = [list(kv) for kv in scenario.controller_options]
     return d
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """Content hash of a scenario: a rerun redoes an episode whose scenario changed under the same key."""
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(scenario_meta(scenario), sort_keys=True, default=repr).encode()).hexdigest()[:16]

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from forecaster.data.annotations import load_annotations, resample
+from testbed.control.global_path import GlobalPlanner, build_cost_grid
 from testbed.scene import Scene
 
 MOVING_SPEED_MPS = 0.3
@@ -51,7 +52,9 @@ def crossings(scene: Scene, scene_id: str, data, n: int, duration_s: float, seed
 
     Each crossing is a ``length_m`` segment perpendicular to the window's dominant flow, centred on
     a point where agents actually walk in that window, with both ends walkable (with clearance)
-    and no agent within 1.5 m of the start at the start time.
+    and no agent within 1.5 m of the start at the start time, and a collision-free grid path between
+    them for a disc of ``clearance_m / 2`` (the MPC's global planner) — a wall between start and goal
+    would make the episode unwinnable.
     """
     ann = load_annotations(scene_id, data)
     mpp = scene.meters_per_pixel
@@ -69,6 +72,7 @@ def crossings(scene: Scene, scene_id: str, data, n: int, duration_s: float, seed
     starts = np.linspace(first_s, last_s - duration_s, n_start_times) if n_start_times > 1 else np.array([first_s])
     starts = np.floor(starts / 0.4 + 1e-9) * 0.4
     rng = np.random.default_rng(seed)
+    grid = build_cost_grid(scene, 0.2, clearance_m / 2)
     out: list[Crossing] = []
     for j in range(n):
         s = float(starts[j % len(starts)])
@@ -91,6 +95,8 @@ def crossings(scene: Scene, scene_id: str, data, n: int, duration_s: float, seed
             if not (_clear(scene, a, clearance_m) and _clear(scene, b, clearance_m)):
                 continue
             if len(now) and np.min(np.linalg.norm(now - a, axis=1)) < 1.5:
+                continue
+            if not GlobalPlanner(grid, b).path_from(a).found:
                 continue
             heading = float(np.arctan2(*(b - a)[::-1]))
             out.append(Crossing(s, duration_s, (float(a[0]), float(a[1]), heading), (float(b[0]), float(b[1])), flow))

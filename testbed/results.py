@@ -48,6 +48,7 @@ def read_records(run_dir: Path) -> list[EpisodeRecord]:
     return list(by_key.values())
 
 
-def finished_keys(run_dir: Path, retry_failed: bool = False) -> set[str]:
-    """Keys already done (ok, and failed unless ``retry_failed``): a rerun skips them."""
-    return {r.key for r in read_records(run_dir) if r.ok or not retry_failed}
+def finished_keys(run_dir: Path, retry_failed: bool = False) -> dict[str, str | None]:
+    """Keys already done (ok, and failed unless ``retry_failed``) -> the digest of the scenario they ran.
+    A rerun skips a key only when its scenario is unchanged (same start, goal, window, seed, options)."""
+    return {r.key: r.meta.get("scenario_digest") for r in read_records(run_dir) if r.ok or not retry_failed}

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
-from testbed.episode import EpisodeConfig, episode_key, run_episode, scenario_meta
+from testbed.episode import EpisodeConfig, episode_key, run_episode, scenario_digest, scenario_meta
 from testbed.record import EpisodeRecord
 from testbed.results import append_record, finished_keys
 from testbed.scenario import Scenario
@@ -72,7 +72,8 @@ def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
 
     meta = {"loopcast_version": __version__, "scenario_file": task.scenario_file, "scenario_hash": task.scenario_hash,
             "forecaster": task.forecaster, "controller": task.controller, "seed": task.scenario.seed,
-            "scene_id": task.scenario.scene_id, "scenario": scenario_meta(task.scenario)}
+            "scene_id": task.scenario.scene_id, "scenario": scenario_meta(task.scenario),
+            "scenario_digest": scenario_digest(task.scenario)}
     base = dict(key=task.key, meta=meta, dt_s=task.scenario.dt_s, goal=tuple(task.scenario.goal),
                 duration_s=task.scenario.duration_s)
     try:
@@ -135,7 +136,7 @@ def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, d
         raise ValueError("episode keys are not unique: a scenario name repeats within a scenario file")
     run_dir = Path(run_dir)
     done = finished_keys(run_dir, retry_failed)
-    todo = [t for t in tasks if t.key not in done]
+    todo = [t for t in tasks if t.key not in done or done[t.key] not in (None, scenario_digest(t.scenario))]
     bar = _progress(len(tasks), len(tasks) - len(todo), progress)
     try:
         if engine == "ray":

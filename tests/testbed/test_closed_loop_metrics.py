@@ -95,6 +95,6 @@ def test_records_roundtrip_resume_and_corrupt_last_line(tmp_path):
     assert episode_metrics(recs[0]) == pytest.approx(episode_metrics(r1), nan_ok=True)
     append_record(tmp_path, straight_record("c"))  # starts on a fresh line
     with pytest.warns(UserWarning):
-        assert finished_keys(tmp_path) == {"a", "b", "c"}
+        assert set(finished_keys(tmp_path)) == {"a", "b", "c"}
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
     assert json.loads(lines[-1])["key"] == "c"

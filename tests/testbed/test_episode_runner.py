@@ -104,6 +104,10 @@ def test_half_finished_run_resumes_without_duplicates(tmp_path):
     assert run_sweep(tasks, tmp_path, progress=False) == 4
     keys = [json.loads(line)["key"] for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
     assert sorted(keys) == sorted(t.key for t in tasks) and len(keys) == len(set(keys))
+    # the same key with a changed scenario (another goal) is not skipped
+    moved = expand("plaza.py", "h", [s.with_(goal=(7.0, 3.0)) for s in scen[:1]], ["cv"], "straight")
+    assert moved[0].key == tasks[0].key
+    assert run_sweep(moved, tmp_path, progress=False) == 1
 
 
 def test_latency_delays_the_forecast():
