@@ -1,4 +1,4 @@
-"""`forecaster` command line: list, eval, fit, bench."""
+"""`forecaster` command line: list, eval, fit, bench, train, show."""
 
 from __future__ import annotations
 
@@ -51,9 +51,45 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.p2t:
+        import torch
+
+        from forecaster.models.p2t.bench import run_p2t_bench
+
+        torch.set_num_threads(args.threads)
+        print(json.dumps(run_p2t_bench(args.repeats, threads=args.threads)))
+        return 0
     from forecaster.bench import run_bench
 
     print(json.dumps(run_bench(args.data, tuple(args.model), args.repeats)))
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    import torch
+
+    from forecaster.models.p2t.grid import GridSpec
+    from forecaster.models.p2t.train import TrainConfig, default_weights, train
+
+    torch.set_num_threads(args.threads)
+    kind = args.target.removeprefix("p2t-")
+    grid = GridSpec(cell_px=args.cell_px, cell_m=args.cell_m)
+    lr = args.lr if args.lr is not None else (1e-3 if kind == "goal" else 1e-4)
+    cfg = TrainConfig(kind=kind, grid=grid, features=args.features, epochs=args.epochs, batch=args.batch, lr=lr,
+                      augment=not args.no_augment, seed=args.seed, max_train=args.max_train)
+    summary = train(cfg, args.out or default_weights(kind), args.data, resume=not args.no_resume)
+    print(json.dumps({k: summary[k] for k in ("kind", "out", "best", "train_agents", "wall_s")}))
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    import torch
+
+    from forecaster.models.p2t.show import show_figure
+
+    torch.set_num_threads(args.threads)
+    print(show_figure(args.scene, args.sample, args.out, split=args.split, goal_weights=args.goal_weights,
+                      reward_weights=args.reward_weights, data=args.data, seed=args.seed))
     return 0
 
 
@@ -89,8 +125,40 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("bench", help="samples/s per model and data-loading times, one JSON line")
     sp.add_argument("--model", nargs="+", default=["static", "cv", "cv-noise"])
     sp.add_argument("--repeats", type=int, default=5)
+    sp.add_argument("--p2t", action="store_true", help="p2t planner timings instead (value iteration, 256 agents x 20 goals, CPU)")
+    sp.add_argument("--threads", type=int, default=1, help="torch threads for --p2t")
     data_arg(sp)
     sp.set_defaults(fn=_cmd_bench)
+
+    sp = sub.add_parser("train", help="train a p2t part (goal model, reward model); best epoch on val is kept")
+    sp.add_argument("target", choices=("p2t-goal", "p2t-reward"))
+    sp.add_argument("--epochs", type=int, default=8)
+    sp.add_argument("--out", default=None, help="weights file (default forecaster/weights/p2t_<goal|reward>.pt)")
+    sp.add_argument("--features", choices=("rgb", "seg", "both"), default="seg", help="scene encoder input")
+    sp.add_argument("--cell-px", type=float, default=40.0, help="grid cell side in pixels (25x25 grid)")
+    sp.add_argument("--cell-m", type=float, default=None, help="metric grid: cell side in metres (overrides --cell-px)")
+    sp.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-3 goal, 1e-4 reward)")
+    sp.add_argument("--batch", type=int, default=32)
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--max-train", type=int, default=0, help="cap on training agents (smoke runs)")
+    sp.add_argument("--no-augment", action="store_true", help="disable random mirror flips")
+    sp.add_argument("--no-resume", action="store_true", help="ignore an existing resumable checkpoint")
+    sp.add_argument("--threads", type=int, default=1, help="torch threads")
+    data_arg(sp)
+    sp.set_defaults(fn=_cmd_train)
+
+    sp = sub.add_parser("show", help="figure of one agent: the seed paper's Figure 2 row")
+    sp.add_argument("what", choices=("p2t",))
+    sp.add_argument("--scene", required=True, help="scene id, e.g. quad_0")
+    sp.add_argument("--sample", type=int, default=0, help="index of the agent among that scene's windows")
+    sp.add_argument("--split", choices=("train", "val", "test"), default="test")
+    sp.add_argument("--out", required=True, help="PNG file")
+    sp.add_argument("--goal-weights", default=None)
+    sp.add_argument("--reward-weights", default=None)
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--threads", type=int, default=1)
+    data_arg(sp)
+    sp.set_defaults(fn=_cmd_show)
     return p
 
 
