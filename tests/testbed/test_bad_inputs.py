@@ -48,12 +48,9 @@ def test_goal_off_walkable_and_start_in_agent(tmp_path):
     off = Scenario(name="off", scene_id="synthetic", agent_source="synthetic", robot_start=(7, 11, 0), goal=(30.0, 3.0))
     with pytest.raises(ValueError, match=r"Scenario 'off': goal \(30.0, 3.0\) is off the walkable area"):
         make_world(off)
-    crowd = SyntheticCrowd(layout="circle", num_agents=4, radius_m=4.0)
-    clear = Scenario(name="hit", scene_id="synthetic", agent_source="synthetic", robot_start=(7.0, 7.0, 0), goal=(7, 3),
-                     synthetic=crowd)
-    x, y = make_world(clear).agents_now().positions[0]
-    with pytest.raises(ValueError, match="Scenario 'hit': robot_start .* overlaps agent"):
-        make_world(clear.with_(robot_start=(float(x), float(y), 0.0)))
+    inside = off.with_(name="in", scene_id="synthetic", robot_start=(-2.0, 5.0, 0.0), goal=(7.0, 3.0))
+    with pytest.raises(ValueError, match=r"Scenario 'in': robot_start \(-2.0, 5.0, 0.0\) is inside an obstacle or off"):
+        make_world(inside)
 
 
 def test_forecaster_nan_output_is_named():
@@ -80,6 +77,11 @@ def test_sdd_scene_errors(sdd_root, tmp_path):
     with pytest.raises(ValueError, match="Scenario 'late'.*start_s"):
         make_world(Scenario(name="late", scene_id="quad_0", start_s=10.0, duration_s=30.0, robot_start=(30, 12, 0),
                             goal=(42, 12)), sdd_root)
+    clear = Scenario(name="hit", scene_id="quad_0", duration_s=10.0, robot_start=(30, 12, 0), goal=(42, 12))
+    snap = make_world(clear, sdd_root).agents_now()
+    x, y = snap.positions[0]
+    with pytest.raises(ValueError, match="Scenario 'hit': robot_start .* overlaps agent"):
+        make_world(clear.with_(robot_start=(float(x), float(y), 0.0)), sdd_root)
     # inside the big planter of quad_0 (about x 20-36 m, y 21-37 m)
     with pytest.raises(ValueError, match="Scenario 'wall'.*goal .* off the walkable area"):
         make_world(Scenario(name="wall", scene_id="quad_0", duration_s=10.0, robot_start=(30, 12, 0), goal=(28.0, 29.0)),
