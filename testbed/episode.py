@@ -40,7 +40,7 @@ class EpisodeConfig:
             (checked every step, so a single call that hangs is not interrupted).
     """
 
-    forecast_radius_m: float = 12.0
+    forecast_radius_m: float = 20.0
     max_forecast_agents: int = 20
     latency: str = "none"
     fixed_latency_s: float = 0.0
@@ -98,7 +98,7 @@ def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controll
         ctx = world.scene.context()
         period = max(1, int(round(FORECAST_DT_S / scenario.dt_s)))
         n_steps = int(math.ceil(scenario.duration_s / scenario.dt_s - 1e-9))
-        forecast, pending, issued_at = Forecast.empty(), None, 0.0
+        forecast, forecast_ids, pending, issued_at = Forecast.empty(), np.zeros(0, int), None, 0.0
         robot0 = world.robot
         log["times_s"].append(world.time_s)
         log["robot"].append(robot0.as_array().tolist())
@@ -112,16 +112,17 @@ def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controll
                 raise EpisodeTimeout(f"episode exceeded its wall-clock timeout of {config.timeout_s} s at t={world.time_s:.1f} s")
             now = world.time_s
             if step % period == 0:
-                new, ms = _issue_forecast(world, forecaster, ctx, config, log)
+                new, new_ids, ms = _issue_forecast(world, forecaster, ctx, config, log)
                 log["forecaster_ms"].append(ms)
                 delay = {"none": 0.0, "measured": ms / 1000.0, "fixed": config.fixed_latency_s}[config.latency]
-                pending = (now + delay, now, new)
+                pending = (now + delay, now, new, new_ids)
             if pending is not None and pending[0] <= now + 1e-9:
-                _, issued_at, forecast = pending
+                _, issued_at, forecast, forecast_ids = pending
                 pending = None
             obs = world.control_observation()
+            seen = replace(forecast, age_s=now - issued_at).aligned_to(forecast_ids, obs.agent_ids)
             t0 = time.perf_counter()
-            v, w = controller.act(obs, replace(forecast, age_s=now - issued_at))
+            v, w = controller.act(obs, seen)
             log["controller_ms"].append((time.perf_counter() - t0) * 1000.0)
             res = world.step(float(v), float(w))
             log["times_s"].append(world.time_s)
@@ -160,16 +161,18 @@ def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controll
                          truncated=not terminated, **base, **log)
 
 
-def _issue_forecast(world, forecaster: Forecaster, ctx, config: EpisodeConfig, log: dict) -> tuple[Forecast, float]:
-    """Forecast the agents near the robot; score it against their logged futures (complete ones)."""
+def _issue_forecast(world, forecaster: Forecaster, ctx, config: EpisodeConfig, log: dict) -> tuple[Forecast, np.ndarray, float]:
+    """Forecast the agents near the robot; score it against their logged futures (complete ones).
+    Returns the forecast, the agent ids of its rows and the forecaster's wall time (ms)."""
     snap = world.agents_now()
+    none = (Forecast.empty(), np.zeros(0, int), 0.0)
     if len(snap.ids) == 0:
-        return Forecast.empty(), 0.0
+        return none
     dist = np.linalg.norm(snap.positions - world.robot.position, axis=1)
     order = np.argsort(dist, kind="stable")
     order = order[dist[order] <= config.forecast_radius_m][: config.max_forecast_agents]
     if order.size == 0:
-        return Forecast.empty(), 0.0
+        return none
     ids = snap.ids[order]
     hist = world.histories(ids)
     future = world.logged_future(ids)
@@ -183,7 +186,7 @@ def _issue_forecast(world, forecaster: Forecaster, ctx, config: EpisodeConfig, l
         e = per_sample_errors(pred.trajectories[complete], future[complete])
         log["forecast_min_ade_m"].extend(e.min_ade.tolist())
         log["forecast_min_fde_m"].extend(e.min_fde.tolist())
-    return _forecast_from(pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order]), ms
+    return _forecast_from(pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order]), ids, ms
 
 
 def scenario_meta(scenario: Scenario) -> dict:

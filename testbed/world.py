@@ -461,4 +461,5 @@ class World:
             rows = self._rows_of(slots[used])
             pos[used], rad[used] = self.crowd.positions[rows], self.crowd.radius_m[rows]
             vel[used] = np.nan_to_num(self._vel[rows])
-        return ControlObservation(self.time_s, self.robot.as_array(), np.asarray(self.scenario.goal, float), pos, vel, rad)
+        return ControlObservation(self.time_s, self.robot.as_array(), np.asarray(self.scenario.goal, float), pos, vel, rad,
+                                  slots)

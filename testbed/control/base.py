@@ -33,6 +33,22 @@ class Forecast:
     age_s: float = 0.0
     dt_s: float = 0.4
 
+    def aligned_to(self, forecast_ids: np.ndarray, slot_ids: np.ndarray) -> "Forecast":
+        """The same forecast re-indexed onto observation slots: row i is the agent ``slot_ids[i]``
+        (invalid where that agent has no forecast or the slot is empty)."""
+        m, k = len(slot_ids), self.trajectories.shape[1] if self.trajectories.ndim == 4 else 1
+        row_of = {int(a): r for r, a in enumerate(np.asarray(forecast_ids).tolist())}
+        rows = np.array([row_of.get(int(a), -1) if a >= 0 else -1 for a in slot_ids], dtype=int)
+        valid = rows >= 0
+        traj = np.zeros((m, k, self.trajectories.shape[2] if self.trajectories.ndim == 4 else 13, 2))
+        prob = np.full((m, k), 1.0 / k)
+        radius = np.zeros(m)
+        if valid.any():
+            traj[valid] = self.trajectories[rows[valid]]
+            prob[valid] = self.probabilities[rows[valid]]
+            radius[valid] = self.radius_m[rows[valid]]
+        return Forecast(traj, prob, radius, valid, self.age_s, self.dt_s)
+
     @staticmethod
     def empty(k: int = 1) -> "Forecast":
         return Forecast(np.zeros((0, k, 13, 2)), np.zeros((0, k)), np.zeros(0), np.zeros(0, bool))
@@ -58,6 +74,7 @@ class ControlObservation:
         agent_positions: float [M, 2] current positions of the observed agents (NaN for empty slots).
         agent_velocities: float [M, 2] current velocities (m/s; NaN for empty slots).
         agent_radius_m: float [M].
+        agent_ids: int [M] ids of the agents in the slots (-1 for empty slots), or None.
     """
 
     time_s: float
@@ -66,6 +83,7 @@ class ControlObservation:
     agent_positions: np.ndarray
     agent_velocities: np.ndarray
     agent_radius_m: np.ndarray
+    agent_ids: np.ndarray | None = None
 
 
 @runtime_checkable

@@ -1,6 +1,7 @@
 """Fixed-size agent × mode slots for the MPC (the NLP never changes shape).
 
-Each step the agents within ``consider_radius_m`` are taken nearest first; for each, its
+Each step the agents whose current or predicted position (any mode above ``min_probability``,
+over the horizon) comes within ``consider_radius_m`` of the robot are taken closest first; for each, its
 modes with probability >= ``min_probability`` (most likely first, at most ``max_modes``)
 fill the next slots until ``n_slots`` are used. Each slot carries the mode's positions on the
 MPC time grid (``Forecast.positions_at``), the required centre distance
@@ -98,6 +99,14 @@ def fill_agent_slots(
         radius[:m_fc][use] = r_fc[use]
 
     dist = np.linalg.norm(current - robot_xy[None], axis=1)
+    if future is not None:
+        # rank by the closest predicted approach over the horizon (any likely mode), so a fast biker
+        # or car heading for the robot gets a slot before it is within the radius
+        p_ok = np.asarray(forecast.probabilities, dtype=float) >= min_probability  # [M_fc, K]
+        d_pred = np.linalg.norm(future - robot_xy, axis=-1).min(axis=2)  # [M_fc, K]
+        d_pred = np.where(p_ok & np.isfinite(d_pred), d_pred, np.inf).min(axis=1)
+        use = has_fc[:m_fc]
+        dist[:m_fc][use] = np.fmin(dist[:m_fc][use], d_pred[use])
     known = np.isfinite(dist) & (dist <= consider_radius_m)
     order = [i for i in np.argsort(np.where(known, dist, np.inf), kind="stable") if known[i]]
 

@@ -116,8 +116,25 @@ def test_latency_delays_the_forecast():
 
     class Spy(StandStill):
         def act(self, observation, forecast):
-            seen.append(len(forecast.valid))
+            seen.append(int(np.sum(forecast.valid)))
             return 0.0, 0.0
 
     run_episode(plaza(duration=1.0), ConstantVelocity(), Spy(), config=EpisodeConfig(latency="fixed", fixed_latency_s=0.3))
     assert seen[:3] == [0, 0, 0] and seen[3] > 0
+
+
+def test_forecast_is_aligned_to_observation_slots():
+    """Row i of the forecast the controller sees belongs to the agent in observation slot i."""
+    checks = []
+
+    class Check(StandStill):
+        def act(self, observation, forecast):
+            ok = forecast.valid
+            if ok.any():
+                start = forecast.trajectories[ok, 0, 0]  # positions when issued
+                drift = np.linalg.norm(start - observation.agent_positions[ok], axis=1)
+                checks.append(float(drift.max()))  # agents move < 1.5 m/s * 0.4 s since issue
+            return 0.0, 0.0
+
+    run_episode(plaza(duration=3.0, agents=6), ConstantVelocity(), Check())
+    assert checks and max(checks) < 0.6
