@@ -31,12 +31,13 @@ position (better conditioning far from the image origin).
 
 from __future__ import annotations
 
+import hashlib
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from testbed.control.base import ControlObservation, Forecast
-from testbed.control.global_path import GlobalPlanner, ObstacleIndex, ReferencePath, build_cost_grid, obstacle_points
+from testbed.control.global_path import CostGrid, GlobalPlanner, ObstacleIndex, ReferencePath, build_cost_grid, obstacle_points
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
 from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots
@@ -65,6 +66,7 @@ class MPCController:
         self.limits = RobotLimits()
         self.dt_s = 0.1
         self.path: ReferencePath | None = None
+        self._map_cache: dict[tuple, tuple[CostGrid, ObstacleIndex]] = {}
         self._reset_state()
 
     # ---------------------------------------------------------------- episode
@@ -76,14 +78,27 @@ class MPCController:
         self.goal = np.asarray(scenario.goal, dtype=float)
         self._lbx, self._ubx = self.problem.bounds(self.limits)
         inflate = self.limits.radius_m + o.static_margin_m
-        self.grid = build_cost_grid(scene, o.grid_cell_m, inflate)
+        self.grid, self.obstacles = self._scene_maps(scene, inflate)
         self.planner = GlobalPlanner(self.grid, self.goal, preferred_clearance_m=max(o.preferred_clearance_m, inflate))
         self.path = self.planner.path_from(np.asarray(scenario.robot_start[:2], float))
-        self.obstacles = ObstacleIndex(obstacle_points(scene, o.obstacle_spacing_m))
         self._weights = np.array([getattr(o, n) for n in WEIGHT_NAMES], dtype=float)
         self._reset_state()
         self._stats["path_found"] = self.path.found
         self._stats["path_length_m"] = self.path.length_m
+
+    def _scene_maps(self, scene: "Scene", inflate_m: float) -> tuple[CostGrid, ObstacleIndex]:
+        """The cost grid and obstacle points of a scene, cached per controller: a sweep runs many
+        episodes per scene, and these (a distance transform of the full-resolution mask) were
+        most of each reset (median reset 133 ms before this cache, measured on little_0 and quad_1)."""
+        o = self.options
+        key = (scene.scene_id, scene.walkable.shape, scene.meters_per_pixel, hashlib.sha1(scene.walkable.tobytes()).hexdigest(),
+               o.grid_cell_m, inflate_m, o.obstacle_spacing_m)
+        if key not in self._map_cache:
+            if len(self._map_cache) >= 16:
+                self._map_cache.pop(next(iter(self._map_cache)))
+            self._map_cache[key] = (build_cost_grid(scene, o.grid_cell_m, inflate_m),
+                                    ObstacleIndex(obstacle_points(scene, o.obstacle_spacing_m)))
+        return self._map_cache[key]
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
