@@ -72,7 +72,9 @@ class MPCOptions:
         max_iter: iteration limit of each solver.
         tol: solver convergence tolerance.
         time_budget_s: wall-clock budget of one step's solves; a solve over it counts as late and the
-            brake fallback acts (the solution still warm-starts the next step).
+            brake fallback acts (the solution still warm-starts the next step). Default ``inf`` (off):
+            a wall-clock rule makes episodes depend on machine load, so a sweep would not reproduce;
+            ``max_iter`` bounds the solve instead. Set e.g. 0.1 to emulate a 10 Hz real-time robot.
         infeasible_slack_m: a solution whose agent-constraint violation in the first MPC step exceeds this
             (the robot cannot keep its discs apart) is treated as infeasible: the brake fallback acts.
         grid_cell_m: cell of the coarse grid for the global path.
@@ -107,7 +109,7 @@ class MPCOptions:
     fallback_solver: str = "ipopt"
     max_iter: int = 100
     tol: float = 1e-4
-    time_budget_s: float = 0.1
+    time_budget_s: float = math.inf
     infeasible_slack_m: float = 0.15
     grid_cell_m: float = 0.2
     preferred_clearance_m: float = 1.0
