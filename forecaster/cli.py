@@ -72,13 +72,25 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from forecaster.models.p2t.train import TrainConfig, default_weights, train
 
     torch.set_num_threads(args.threads)
+    if args.target == "p2t-generator":
+        return _train_generator(args)
     kind = args.target.removeprefix("p2t-")
-    grid = GridSpec(cell_px=args.cell_px, cell_m=args.cell_m)
-    lr = args.lr if args.lr is not None else (1e-3 if kind == "goal" else 1e-4)
-    cfg = TrainConfig(kind=kind, grid=grid, features=args.features, epochs=args.epochs, batch=args.batch, lr=lr,
+    grid = GridSpec(cell_px=args.cell_px, cell_m=None) if args.cell_px else GridSpec(cell_m=args.cell_m)
+    cfg = TrainConfig(kind=kind, grid=grid, features=args.features, epochs=args.epochs, batch=args.batch, lr=args.lr,
                       augment=not args.no_augment, seed=args.seed, max_train=args.max_train)
     summary = train(cfg, args.out or default_weights(kind), args.data, resume=not args.no_resume)
     print(json.dumps({k: summary[k] for k in ("kind", "out", "best", "train_agents", "wall_s")}))
+    return 0
+
+
+def _train_generator(args: argparse.Namespace) -> int:
+    from forecaster.models.p2t.train_generator import GenTrainConfig, train_generator
+
+    cfg = GenTrainConfig(pre_epochs=args.pre_epochs, ft_epochs=args.ft_epochs, batch=args.batch,
+                         lr_pre=args.lr, lr_ft=args.lr_ft, k=args.k_train, augment=not args.no_augment, seed=args.seed,
+                         max_train=args.max_train)
+    summary = train_generator(cfg, args.out, args.data, resume=not args.no_resume)
+    print(json.dumps({k: summary[k] for k in ("out", "best", "train_agents", "wall_s")}))
     return 0
 
 
@@ -131,17 +143,22 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(fn=_cmd_bench)
 
     sp = sub.add_parser("train", help="train a p2t part (goal model, reward model); best epoch on val is kept")
-    sp.add_argument("target", choices=("p2t-goal", "p2t-reward"))
+    sp.add_argument("target", choices=("p2t-goal", "p2t-reward", "p2t-generator"))
     sp.add_argument("--epochs", type=int, default=8)
-    sp.add_argument("--out", default=None, help="weights file (default forecaster/weights/p2t_<goal|reward>.pt)")
-    sp.add_argument("--features", choices=("rgb", "seg", "both"), default="seg", help="scene encoder input")
-    sp.add_argument("--cell-px", type=float, default=40.0, help="grid cell side in pixels (25x25 grid)")
-    sp.add_argument("--cell-m", type=float, default=None, help="metric grid: cell side in metres (overrides --cell-px)")
-    sp.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-3 goal, 1e-4 reward)")
+    sp.add_argument("--out", default=None, help="weights file (default forecaster/weights/p2t_<goal|reward|generator>.pt)")
+    sp.add_argument("--features", choices=("rgb", "seg", "both"), default="both",
+                    help="scene encoder input: image, segmentation maps, or both (default, chosen on val)")
+    sp.add_argument("--cell-m", type=float, default=1.5, help="metric 25x25 grid: cell side in metres (default, chosen on val)")
+    sp.add_argument("--cell-px", type=float, default=None, help="pixel grid instead: cell side in pixels (P2T: 40)")
+    sp.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (P2T used 1e-4; 1e-3 was better on val here)")
     sp.add_argument("--batch", type=int, default=32)
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--max-train", type=int, default=0, help="cap on training agents (smoke runs)")
     sp.add_argument("--no-augment", action="store_true", help="disable random mirror flips")
+    sp.add_argument("--pre-epochs", type=int, default=4, help="p2t-generator: stage 1 epochs (expert plans, regression)")
+    sp.add_argument("--ft-epochs", type=int, default=6, help="p2t-generator: stage 2 epochs (sampled plans, best-of-K)")
+    sp.add_argument("--lr-ft", type=float, default=3e-4, help="p2t-generator: stage 2 Adam learning rate (stage 1: --lr)")
+    sp.add_argument("--k-train", type=int, default=20, help="p2t-generator: sampled plans per agent in the best-of-K loss")
     sp.add_argument("--no-resume", action="store_true", help="ignore an existing resumable checkpoint")
     sp.add_argument("--threads", type=int, default=1, help="torch threads")
     data_arg(sp)

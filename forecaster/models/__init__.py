@@ -1,5 +1,15 @@
 """Built-in forecasters; importing this package registers them by name."""
 
+from forecaster.api import register
 from forecaster.models.baselines import ConstantVelocity, ConstantVelocityNoise, Oracle, Static
 
-__all__ = ["ConstantVelocity", "ConstantVelocityNoise", "Oracle", "Static"]
+
+@register("p2t", "seed paper: goal heatmap + max-ent IRL reward + grid plans + attention-GRU generator, k-means to K")
+def p2t(k: int = 20, seed: int = 0, **kwargs):
+    """Lazy factory of :class:`forecaster.models.p2t.forecaster.P2TForecaster` (torch is imported on use)."""
+    from forecaster.models.p2t.forecaster import P2TForecaster
+
+    return P2TForecaster(k=k, seed=seed, **kwargs)
+
+
+__all__ = ["ConstantVelocity", "ConstantVelocityNoise", "Oracle", "Static", "p2t"]

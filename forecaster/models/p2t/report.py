@@ -42,6 +42,16 @@ def heuristic_figures(gd: GridData, grid: GridSpec, sigma: float, seed: int = 0)
     return nll, float(best_of_k_distance(goals, gd.fut[:, -1], grid.size, gd.cell_px).mean())
 
 
+@torch.no_grad()
+def best_of_k_seeds(log_prob: torch.Tensor, gd: GridData, grid: GridSpec, seeds=range(5)) -> tuple[float, float]:
+    """(mean, std over sampling seeds) of the mean best-of-20 distance in px, for a heatmap [N, cells]."""
+    vals = []
+    for seed in seeds:
+        goals = sample_goals(log_prob, K, torch.Generator().manual_seed(1000 + seed)).numpy()
+        vals.append(best_of_k_distance(goals, gd.fut[:, -1], grid.size, gd.cell_px).mean())
+    return float(np.mean(vals)), float(np.std(vals))
+
+
 def fit_heuristic(val: GridData, grid: GridSpec) -> dict:
     """Widths minimising val NLL and val best-of-20 (grid search over ``SIGMAS``)."""
     res = {s: heuristic_figures(val, grid, s) for s in SIGMAS}
@@ -128,6 +138,11 @@ def run_report(split: str = "test", goal_weights=None, reward_weights=None, data
     h_nll = heuristic_figures(gd, grid, heur["sigma_nll"], seed)[0]
     h_best = heuristic_figures(gd, grid, heur["sigma_best"], seed)[1]
     learned = learned_figures(planner, gd, seed)
+    with torch.no_grad():
+        lp = torch.cat([planner.goal_model(torch.from_numpy(gd.crops[i:i + 512]), torch.from_numpy(gd.hist[i:i + 512]))
+                        for i in range(0, len(gd), 512)])
+    seeds_learned = best_of_k_seeds(lp, gd, grid)
+    seeds_heur = best_of_k_seeds(torch.from_numpy(cv_heatmap(gd.hist.astype(float), grid, heur["sigma_best"])).float(), gd, grid)
     masks = {sc: load_scene_assets(sc, data).walkable for sc in np.unique(gd.scene_id)}
     cvn, fut = cv_noise_points_px(split, data)
     if not np.array_equal(load_split(split, data).meta_id, gd.meta_id):
@@ -136,8 +151,10 @@ def run_report(split: str = "test", goal_weights=None, reward_weights=None, data
         "split": split, "agents": len(gd), "grid": grid.as_dict(),
         "goal_weights": str(goal_weights or "default"), "reward_weights": str(reward_weights or "default"),
         "goal": {
-            "learned": {"nll": learned["nll"], "best_of_20_px": learned["best_of_20_px"]},
-            "cv_heuristic": {"nll": h_nll, "best_of_20_px": h_best, "sigma_cells_nll": heur["sigma_nll"],
+            "learned": {"nll": learned["nll"], "best_of_20_px": learned["best_of_20_px"],
+                        "best_of_20_px_5_seeds_mean_std": seeds_learned},
+            "cv_heuristic": {"nll": h_nll, "best_of_20_px": h_best, "best_of_20_px_5_seeds_mean_std": seeds_heur,
+                             "sigma_cells_nll": heur["sigma_nll"],
                              "sigma_cells_best": heur["sigma_best"]},
         },
         "planner": {

@@ -161,7 +161,9 @@ def train(cfg: TrainConfig, out: str | Path, data=None, resume: bool = True, log
     start_epoch, history, best = 0, [], None
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if ck["train_config"] == cfg.as_dict():
+        same = {k: v for k, v in ck["train_config"].items() if k != "epochs"} == \
+            {k: v for k, v in cfg.as_dict().items() if k != "epochs"}
+        if same:  # --epochs may grow: training goes on from the last epoch
             model.load_state_dict(ck["state_dict"])
             opt.load_state_dict(ck["optimizer"])
             start_epoch, history, best = ck["epoch"], ck["history"], ck["best"]
@@ -185,7 +187,7 @@ def train(cfg: TrainConfig, out: str | Path, data=None, resume: bool = True, log
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
             opt.step()
-            losses.append(float(loss))
+            losses.append(float(loss.detach()))
             bar.set_postfix(loss=f"{np.mean(losses[-50:]):.3f}", refresh=False)
         val = validate(model, cfg.kind, val_gd, cfg.grid, seed=cfg.seed)
         rec = {"epoch": epoch + 1, "train_loss": float(np.mean(losses)), "val": val, "epoch_s": time.perf_counter() - t0}
