@@ -63,7 +63,15 @@ def default_forecasters(scenarios) -> tuple[str, ...]:
     """static, cv, cv-noise, p2t when its weights exist, and oracle where logged futures exist (not synthetic crowds)."""
     from forecaster.api import available_forecasters
 
-    names = [n for n in ("static", "cv", "cv-noise", "p2t") if n in available_forecasters()]
+    names = [n for n in ("static", "cv", "cv-noise") if n in available_forecasters()]
+    if "p2t" in available_forecasters():
+        from forecaster.evaluate import build_forecaster
+
+        try:
+            build_forecaster("p2t", k=20)
+            names.append("p2t")
+        except Exception as exc:  # noqa: BLE001 - the comparison still runs with the others
+            print(f"p2t left out of the default forecasters: {exc}", file=sys.stderr)
     if all(s.agent_source != "synthetic" for s in scenarios):
         names.append("oracle")
     return tuple(names)
