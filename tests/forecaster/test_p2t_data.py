@@ -61,3 +61,15 @@ def test_committed_weights_plan_on_real_agents(real):
     ends = [p[p >= 0][-1] for p in plan.paths.reshape(-1, 40).numpy()]
     assert np.mean(np.array(ends) == plan.goals.repeat_interleave(2, 1).reshape(-1).numpy()) > 0.9
     assert np.isfinite(plan.paths_px[..., 0, :]).all()
+
+
+def test_show_writes_the_figure_and_errors_are_one_line(sdd_root, tmp_path, capsys):
+    if not (default_weights("goal").is_file() and default_weights("reward").is_file()):
+        pytest.skip("committed p2t weights not present")
+    from forecaster.cli import main
+
+    out = tmp_path / "row.png"
+    assert main(["show", "p2t", "--scene", "quad_0", "--sample", "2", "--out", str(out), "--data", str(sdd_root)]) == 0
+    assert out.stat().st_size > 10_000
+    assert main(["show", "p2t", "--scene", "quad_0", "--sample", "100000", "--out", str(out), "--data", str(sdd_root)]) == 2
+    assert "--sample must be in" in capsys.readouterr().err

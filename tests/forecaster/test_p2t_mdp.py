@@ -90,3 +90,11 @@ def test_batched_goals_match_one_by_one():
     for i in range(3):
         single = soft_value_iteration(r[i:i + 1], goals[i:i + 1]).log_pi
         assert torch.allclose(batched[i:i + 1], single, atol=1e-5)
+
+
+def test_bench_reports_milliseconds_on_a_small_batch():
+    from forecaster.models.p2t.bench import run_p2t_bench
+
+    res = run_p2t_bench(repeats=1, agents=4, goals=2)
+    assert res["agents"] == 4 and res["goals"] == 2
+    assert all(res[k] > 0 for k in ("p2t_value_iteration_ms", "p2t_visitation_ms", "p2t_rollout_ms"))

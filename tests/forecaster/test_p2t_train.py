@@ -6,7 +6,7 @@ import torch
 from forecaster.models.p2t.dataset import build_grid_data
 from forecaster.models.p2t.goal import cv_heatmap, goal_nll
 from forecaster.models.p2t.grid import GridSpec
-from forecaster.models.p2t.mdp import path_log_likelihood, soft_value_iteration
+from forecaster.models.p2t.mdp import soft_value_iteration
 from forecaster.models.p2t.reward import path_goals
 from forecaster.models.p2t.train import build_model, flip_rows, step_loss, to_tensors
 
