@@ -205,11 +205,18 @@ class GlobalPlanner:
         return int(rr[ok][j] * w + cc[ok][j])
 
     def path_from(self, start_xy_m: np.ndarray, ds_m: float = 0.1) -> ReferencePath:
-        """String-pulled shortest path from ``start_xy_m`` to the goal (straight line if none exists)."""
+        """String-pulled shortest path from ``start_xy_m`` to the goal (straight line if none exists).
+
+        ``found`` is True only when the free cell nearest the start is itself connected to the goal;
+        a start in a pocket walled off from the goal gets a best-effort path (hopping to the nearest
+        connected cell, possibly through the wall) with ``found=False``.
+        """
         start = np.asarray(start_xy_m, dtype=float)
         cell = self._nearest_free(start, reachable=np.isfinite(self.dist))
         if cell is None:
             return ReferencePath.from_polyline(np.stack([start, self.goal]), ds_m, found=False)
+        own = self._nearest_free(start, reachable=None)
+        connected = own is not None and bool(np.isfinite(self.dist[own]))
         w = self.grid.shape[1]
         chain = [cell]
         while chain[-1] != self.goal_cell:
@@ -217,7 +224,7 @@ class GlobalPlanner:
         chain_arr = np.asarray(chain)
         centres = self.grid.centre(chain_arr // w, chain_arr % w)
         pts = np.vstack([start[None], centres, self.goal[None]])
-        return ReferencePath.from_polyline(self._string_pull(pts), ds_m, found=True)
+        return ReferencePath.from_polyline(self._string_pull(pts), ds_m, found=connected)
 
     def _string_pull(self, pts: np.ndarray) -> np.ndarray:
         """Greedy line-of-sight shortcutting; the first and last points are kept as they are."""

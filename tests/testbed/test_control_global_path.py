@@ -61,3 +61,19 @@ def test_slots_nearest_first_probable_modes_parked_rest():
     np.testing.assert_allclose(slots.clearance_m, 0.8)  # static agents: no discretisation inflation
     few = fill_agent_slots(np.zeros(2), obs, fc, t, n_slots=8, max_modes=1, consider_radius_m=3.0, min_probability=0.05, robot_radius_m=0.3, margin_m=0.2)
     assert few.n_used == 2 and (few.positions[2:] == PARK_OFFSET_M).all() and (few.weight[2:] == 0).all()
+
+
+def test_start_walled_off_from_goal_is_not_found():
+    """A start inside a closed pocket: a best-effort path exists but ``found`` is False."""
+    from testbed.control.global_path import GlobalPlanner, build_cost_grid
+    from testbed.scene import Scene
+
+    mpp = 0.05
+    walk = np.ones((200, 200), bool)  # 10 m x 10 m
+    walk[40:120, 40:44] = walk[40:120, 116:120] = False  # a closed box around (4 m, 4 m)
+    walk[40:44, 40:120] = walk[116:120, 40:120] = False
+    grid = build_cost_grid(Scene("box", mpp, walk), 0.2, 0.4)
+    inside, outside, goal = np.array([4.0, 4.0]), np.array([8.5, 8.5]), np.array([9.0, 1.0])
+    planner = GlobalPlanner(grid, goal)
+    assert planner.path_from(outside).found
+    assert not planner.path_from(inside).found
