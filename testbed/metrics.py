@@ -81,11 +81,12 @@ def path_length(rec: EpisodeRecord) -> float:
 
 
 def path_ratio(rec: EpisodeRecord) -> float:
-    """Path length (to the goal, or to the end) over the straight start-goal distance; NaN if not reached."""
+    """Path length to the goal over the straight-line distance from the start to the goal's tolerance
+    circle (so a straight drive scores 1, not 1 − tolerance/distance); NaN if the goal was not reached."""
     if goal_step(rec) is None:
         return float("nan")
     r = rec.robot_array()
-    straight = float(np.linalg.norm(np.asarray(rec.goal) - r[0, :2]))
+    straight = float(np.linalg.norm(np.asarray(rec.goal) - r[0, :2])) - rec.goal_tolerance_m
     return path_length(rec) / max(straight, 1e-9)
 
 

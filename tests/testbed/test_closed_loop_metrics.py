@@ -31,7 +31,7 @@ def test_straight_run_to_goal():
     # goal at 4 m, tolerance 0.5 m: reached at x = 3.5 m -> t = 3.5 s
     assert m["success"] == 1 and m["timeout"] == 0 and m["collision"] == 0
     assert m["time_to_goal_s"] == pytest.approx(3.5)
-    assert m["path_ratio"] == pytest.approx(3.5 / 4.0)
+    assert m["path_ratio"] == pytest.approx(1.0)  # 3.5 m driven, 3.5 m to the tolerance circle
     assert m["min_distance_m"] == pytest.approx(2.0) and m["intrusion_time"] == 0
     assert m["episode_min_ade_m"] == pytest.approx(0.3) and m["episode_min_fde_m"] == pytest.approx(1.0)
     assert m["controller_p50_ms"] == pytest.approx(2.5)

@@ -69,7 +69,7 @@ def test_runner_metrics_equal_hand_computation():
     end = reached[0] + 1 if reached.size else len(xy)
     length = np.linalg.norm(np.diff(xy[:end], axis=0), axis=1).sum()
     if reached.size:
-        assert m["path_ratio"] == pytest.approx(length / np.linalg.norm(xy[0] - np.array(sc.goal)))
+        assert m["path_ratio"] == pytest.approx(length / (np.linalg.norm(xy[0] - np.array(sc.goal)) - sc.goal_tolerance_m))
     # the runner issued a forecast every 0.4 s
     assert len(rec.forecaster_ms) == math.ceil(len(rec.commands) / 4)
 
