@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from forecaster.api import FORECAST_DT_S, Forecaster, ForecasterError, safe_predict
+from forecaster.api import FORECAST_DT_S, HORIZON_STEPS, Forecaster, ForecasterError, safe_predict
 from forecaster.metrics import per_sample_errors
 from testbed.control.base import Controller, Forecast
 from testbed.record import ContactRecord, EpisodeRecord
@@ -84,7 +84,7 @@ def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controll
         return EpisodeRecord(status="failed", reason=f"world: {type(exc).__name__}: {exc}", **base)
     log: dict[str, list] = {k: [] for k in ("times_s", "robot", "commands", "clipped", "min_dist_agents_m",
                                              "min_dist_obstacles_m", "controller_ms", "forecaster_ms",
-                                             "forecast_min_ade_m", "forecast_min_fde_m")}
+                                             "forecast_min_ade_m", "forecast_min_fde_m", "_to_score")}
     contacts: list[ContactRecord] = []
     open_contacts: dict[tuple[str, int], int] = {}
     frames = []
@@ -139,6 +139,7 @@ def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controll
                 i = open_contacts.pop((ev.kind, int(ev.agent_id)), None)
                 if i is not None:
                     contacts[i] = replace(contacts[i], end_s=float(ev.time_s))
+            _score_due_forecasts(world, log)
             if renderer is not None:
                 frames.append(renderer.draw(world, forecast))
             if np.hypot(*(world.robot.position - np.asarray(scenario.goal))) <= scenario.goal_tolerance_m:
@@ -151,6 +152,7 @@ def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controll
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
         tb = traceback.extract_tb(exc.__traceback__)[-1]
         return EpisodeRecord(status="failed", reason=f"{type(exc).__name__}: {exc} ({Path(tb.filename).name}:{tb.lineno})", **base)
+    log.pop("_to_score")
     stats = getattr(controller, "stats", None)
     fallbacks = int(stats.get("fallbacks", 0)) if isinstance(stats, dict) else 0
     if renderer is not None and frames:
@@ -161,8 +163,23 @@ def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controll
                          truncated=not terminated, **base, **log)
 
 
+def _score_due_forecasts(world, log: dict) -> None:
+    """Score forecasts whose horizon has just been simulated against what the agents actually did
+    (in replay that is the log; in reactive mode it includes their reactions to the robot). Agents
+    not present over the whole horizon are skipped; forecasts cut off by the episode end are not scored."""
+    horizon = int(round(HORIZON_STEPS * FORECAST_DT_S / world.scenario.dt_s))
+    while log["_to_score"] and world.step_index - log["_to_score"][0][0] >= horizon:
+        _, ids, traj = log["_to_score"].pop(0)
+        actual = world.histories(ids, steps=HORIZON_STEPS, dt_s=FORECAST_DT_S)
+        complete = np.isfinite(actual).all(axis=(1, 2))
+        if complete.any():
+            e = per_sample_errors(traj[complete], actual[complete])
+            log["forecast_min_ade_m"].extend(e.min_ade.tolist())
+            log["forecast_min_fde_m"].extend(e.min_fde.tolist())
+
+
 def _issue_forecast(world, forecaster: Forecaster, ctx, config: EpisodeConfig, log: dict) -> tuple[Forecast, np.ndarray, float]:
-    """Forecast the agents near the robot; score it against their logged futures (complete ones).
+    """Forecast the agents near the robot; queue it to be scored once its 4.8 s have been simulated.
     Returns the forecast, the agent ids of its rows and the forecaster's wall time (ms)."""
     snap = world.agents_now()
     none = (Forecast.empty(), np.zeros(0, int), 0.0)
@@ -181,11 +198,7 @@ def _issue_forecast(world, forecaster: Forecaster, ctx, config: EpisodeConfig, l
     t0 = time.perf_counter()
     pred = safe_predict(forecaster, hist, ctx)
     ms = (time.perf_counter() - t0) * 1000.0
-    complete = np.isfinite(future).all(axis=(1, 2))
-    if complete.any():
-        e = per_sample_errors(pred.trajectories[complete], future[complete])
-        log["forecast_min_ade_m"].extend(e.min_ade.tolist())
-        log["forecast_min_fde_m"].extend(e.min_fde.tolist())
+    log["_to_score"].append((world.step_index, ids, pred.trajectories))
     return _forecast_from(pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order]), ids, ms
 
 

@@ -138,3 +138,17 @@ def test_forecast_is_aligned_to_observation_slots():
 
     run_episode(plaza(duration=3.0, agents=6), ConstantVelocity(), Check())
     assert checks and max(checks) < 0.6
+
+
+@pytest.mark.sdd
+def test_in_episode_accuracy_is_scored_against_what_agents_did(sdd_root):
+    """Replay: the oracle's in-episode minADE is 0 (the log is what happened); CV is scored above 0."""
+    from forecaster.models.baselines import Oracle
+    from testbed.control import load_controller
+
+    sc = Scenario(name="q", scene_id="quad_1", duration_s=12.0, robot_start=(30.0, 12.0, 0.0), goal=(42.0, 12.0))
+    ctrl = load_controller("straight")
+    replay = run_episode(sc, Oracle(), ctrl, data=sdd_root)
+    m = episode_metrics(replay)
+    assert len(replay.forecast_min_ade_m) > 10 and m["episode_min_ade_m"] == pytest.approx(0.0, abs=1e-9)
+    assert episode_metrics(run_episode(sc, ConstantVelocity(), ctrl, data=sdd_root))["episode_min_ade_m"] > 0.05
