@@ -12,7 +12,6 @@ from pathlib import Path
 from forecaster.data.root import DataRootError, resolve_data_root
 
 SIM_SCENE = "little_0"          # 51 s recording; the 60 s figure is scaled from its per-step rate
-EPISODE_FORECASTERS = ("static", "cv", "cv-noise", "oracle")
 
 
 def bench_sim(data, quick: bool) -> dict:
@@ -29,10 +28,12 @@ def bench_episodes(data, quick: bool) -> dict:
     from testbed.episode import run_episode
     from testbed.sweep import _forecaster
 
+    from testbed.cli import default_forecasters
+
     scenarios = _bench_scenarios(data, quick)
     ctrl = load_controller("mpc")
     out = {}
-    for name in EPISODE_FORECASTERS:
+    for name in default_forecasters(scenarios):
         fc = _forecaster(name)
         rtf, ms = [], []
         for s in scenarios:
