@@ -88,7 +88,7 @@ def _train_generator(args: argparse.Namespace) -> int:
 
     cfg = GenTrainConfig(pre_epochs=args.pre_epochs, ft_epochs=args.ft_epochs, batch=args.batch,
                          lr_pre=args.lr, lr_ft=args.lr_ft, k=args.k_train, augment=not args.no_augment, seed=args.seed,
-                         max_train=args.max_train)
+                         max_train=args.max_train, cluster_m=args.cluster_m, init=args.init or "")
     summary = train_generator(cfg, args.out, args.data, resume=not args.no_resume)
     print(json.dumps({k: summary[k] for k in ("out", "best", "train_agents", "wall_s")}))
     return 0
@@ -159,6 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--ft-epochs", type=int, default=6, help="p2t-generator: stage 2 epochs (sampled plans, best-of-K)")
     sp.add_argument("--lr-ft", type=float, default=3e-4, help="p2t-generator: stage 2 Adam learning rate (stage 1: --lr)")
     sp.add_argument("--k-train", type=int, default=20, help="p2t-generator: sampled plans per agent in the best-of-K loss")
+    sp.add_argument("--cluster-m", type=int, default=0,
+                    help="p2t-generator: decode this many plans per agent and k-means them to --k-train before the best-of-K loss")
+    sp.add_argument("--init", default=None, help="p2t-generator: start stage 2 from these generator weights (skips stage 1)")
     sp.add_argument("--no-resume", action="store_true", help="ignore an existing resumable checkpoint")
     sp.add_argument("--threads", type=int, default=1, help="torch threads")
     data_arg(sp)

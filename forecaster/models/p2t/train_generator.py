@@ -1,0 +1,305 @@
+"""Two-stage training of the trajectory generator (``forecaster train p2t-generator``).
+
+Stage 1 (pre-training): decode the expert plan (the future's grid path) into one trajectory,
+regression loss (mean Euclidean displacement in cells + half the final displacement).
+Stage 2 (fine-tuning): decode K plans sampled from the planner (goal heatmap -> soft VI ->
+roll-out), each with its own noise z, best-of-K loss (min over k of ADE, plus half the min over k
+of FDE: the two minima are taken independently, like the benchmark's metric).
+
+The planner's outputs (per-cell features and 20 sampled plans per agent) are computed once per
+split and cached under ``$LOOPCAST_CACHE/p2t/gen`` (keyed on the planner weights' hashes).
+Selection: after every epoch the generator is scored on val (K sampled plans decoded directly,
+minADE + minFDE in pixels); the best is written to ``--out`` together with a snapshot of the
+goal and reward models it was trained with. The resumable state (stage, epoch, optimiser) lives
+in ``$LOOPCAST_CACHE/p2t/ckpt/<out name>.ckpt``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from forecaster.models.p2t.dataset import GridData, cache_dir, load_grid_data
+from forecaster.models.p2t.generator import MAX_WAYPOINTS, GeneratorConfig, TrajectoryGenerator, cv_velocity_cells, waypoints_from_paths
+from forecaster.models.p2t.kmeans import kmeans
+from forecaster.models.p2t.plans import PlannerModels
+from forecaster.models.p2t.train import WEIGHTS_DIR
+
+PLAN_GOALS = 20
+
+
+def default_generator_weights() -> Path:
+    return WEIGHTS_DIR / "p2t_generator.pt"
+
+
+@dataclass
+class GenTrainConfig:
+    """Attributes: pre_epochs / ft_epochs (stage 1 / stage 2 epochs), batch (agents per step),
+    lr_pre / lr_ft (Adam), k (plans per agent in the best-of-K loss), fde_weight, clip, augment
+    (mirror flips), short_hist (probability of truncating a training history, so NaN-padded
+    histories are seen), seed, max_train (cap on agents, smoke runs), cluster_m (0: the best-of-K
+    loss is over k decoded plans; > 0: cluster_m plans are decoded per agent and k-means'd to k
+    centroids, as at inference, and the best-of-K loss is over the centroids, the authors'
+    fine-tuning), init (start stage 2 from these generator weights, skipping stage 1), model."""
+
+    pre_epochs: int = 4
+    ft_epochs: int = 6
+    batch: int = 64
+    lr_pre: float = 1e-3
+    lr_ft: float = 3e-4
+    k: int = 20
+    fde_weight: float = 0.5
+    clip: float = 5.0
+    augment: bool = True
+    short_hist: float = 0.1
+    seed: int = 0
+    max_train: int = 0
+    cluster_m: int = 0
+    init: str = ""
+    model: GeneratorConfig = field(default_factory=GeneratorConfig)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["model"] = self.model.as_dict()
+        return d
+
+
+@dataclass
+class SplitData:
+    """Grid data of a split plus the planner's outputs: feats float16 [N, F, s, s], plans int16 [N, 20, L]."""
+
+    gd: GridData
+    feats: np.ndarray
+    plans: np.ndarray
+
+
+def prepare_split(split: str, planner: PlannerModels, data=None, log=sys.stderr, seed: int = 0) -> SplitData:
+    gd = load_grid_data(split, planner.grid, data)
+    src = planner.source
+    key = f"{split}_{planner.grid.tag()}_{src.get('goal_sha1', 'x')}_{src.get('reward_sha1', 'x')}_s{seed}"
+    path = cache_dir() / "gen" / f"{key}.npz"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_file():
+        with np.load(path) as z:
+            return SplitData(gd, z["feats"], z["plans"])
+    t0 = time.perf_counter()
+    gen = torch.Generator().manual_seed(seed)
+    feats, plans = [], []
+    for s in tqdm(range(0, len(gd), 256), desc=f"p2t-generator: planning {split}", file=log, mininterval=10.0):
+        p = planner.plan(gd.select(np.arange(s, min(s + 256, len(gd)))), PLAN_GOALS, 1, gen)
+        feats.append(p.feats.half().numpy())
+        plans.append(p.paths.to(torch.int16).numpy())
+    out = SplitData(gd, np.concatenate(feats), np.concatenate(plans))
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, feats=out.feats, plans=out.plans)
+    tmp.replace(path)
+    print(f"p2t-generator: planned {len(gd)} {split} agents in {time.perf_counter() - t0:.0f} s -> {path}", file=log, flush=True)
+    return out
+
+
+def _flip_cells(c: torch.Tensor, flip: torch.Tensor, size: int) -> torch.Tensor:
+    r, col = c // size, c % size
+    f = (size - 1 - r) * size + col
+    m = flip.view(-1, *([1] * (c.ndim - 1)))
+    return torch.where(m & (c >= 0), f, c)
+
+
+def make_batch(sd: SplitData, idx: np.ndarray, size: int, rng: np.random.Generator | None, cfg: GenTrainConfig) -> dict:
+    """Tensors of one batch; with ``rng`` random flips and short histories are applied."""
+    hist = sd.gd.hist[idx].astype(np.float64)
+    fut = sd.gd.fut[idx].astype(np.float64)
+    nan_hist = hist.copy()
+    if rng is not None and cfg.short_hist > 0:
+        short = np.nonzero(rng.random(len(idx)) < cfg.short_hist)[0]
+        for i, n in zip(short, rng.integers(1, 7, len(short))):
+            nan_hist[i, :n] = np.nan
+            hist[i, :n] = hist[i, n]
+    flip = torch.zeros(len(idx), dtype=torch.bool)
+    if rng is not None and cfg.augment:
+        flip = torch.from_numpy(rng.random(len(idx)) < 0.5)
+    fl = flip.numpy()
+    for a in (hist, fut, nan_hist):
+        a[fl, :, 1] *= -1
+    cv = cv_velocity_cells(nan_hist)
+    feats = torch.from_numpy(sd.feats[idx]).float()
+    feats = torch.where(flip[:, None, None, None], feats.flip(-2), feats)
+    return {"hist": torch.from_numpy(hist).float(), "fut": torch.from_numpy(fut).float(), "cv": torch.from_numpy(cv).float(),
+            "feats": feats, "expert": _flip_cells(torch.from_numpy(sd.gd.paths[idx][:, :MAX_WAYPOINTS]), flip, size),
+            "plans": _flip_cells(torch.from_numpy(sd.plans[idx].astype(np.int64)), flip, size)}
+
+
+def decode_batch(model: TrajectoryGenerator, b: dict, paths: torch.Tensor, size: int, z: torch.Tensor) -> torch.Tensor:
+    """paths [B, M, L] -> trajectories [B, M, T, 2]."""
+    bsz, m = paths.shape[:2]
+    agent = torch.arange(bsz).repeat_interleave(m)
+    xy, f, mask = waypoints_from_paths(paths.reshape(bsz * m, -1), b["feats"], agent, size)
+    traj, _ = model(b["hist"], b["cv"], agent, xy, f, mask, z)
+    return traj.view(bsz, m, *traj.shape[1:])
+
+
+def clustered(traj: torch.Tensor, k: int, iters: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+    """(centroids [B, k, T, 2], valid [B, k]) of decoded trajectories [B, M, T, 2]; the assignment is
+    k-means on detached values, the centroids are differentiable means of their members."""
+    b, m, t, _ = traj.shape
+    flat = traj.reshape(b, m, -1)
+    with torch.no_grad():
+        _, _, assign = kmeans(flat.detach().double(), torch.ones((b, m), dtype=torch.float64), k, iters)
+    onehot = torch.nn.functional.one_hot(assign, k).to(traj.dtype)
+    mass = onehot.sum(1)
+    cent = torch.einsum("bmk,bmd->bkd", onehot, flat) / mass.clamp(min=1)[..., None]
+    return cent.view(b, k, t, 2), mass > 0
+
+
+def losses(traj: torch.Tensor, fut: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(ADE [B, M], FDE [B, M]) in cells."""
+    d = (traj - fut[:, None]).norm(dim=-1)
+    return d.mean(-1), d[..., -1]
+
+
+@torch.no_grad()
+def validate(model: TrajectoryGenerator, sd: SplitData, size: int, cfg: GenTrainConfig, batch: int = 128) -> dict:
+    """Val minADE/minFDE (px) of K sampled plans decoded directly (seeded z; with ``cluster_m``: of the
+    k-means centroids of cluster_m decoded plans), and the expert-plan ADE (px)."""
+    model.eval()
+    gen = torch.Generator().manual_seed(1234)
+    ade, fde, eade = [], [], []
+    for s in range(0, len(sd.gd), batch):
+        idx = np.arange(s, min(s + batch, len(sd.gd)))
+        b = make_batch(sd, idx, size, None, cfg)
+        cell = torch.from_numpy(sd.gd.cell_px[idx]).float()[:, None]
+        k = min(cfg.k, b["plans"].shape[1])
+        if cfg.cluster_m:  # as at inference: cluster_m decoded plans k-means'd to k
+            sel = torch.randint(0, b["plans"].shape[1], (len(idx), cfg.cluster_m), generator=gen)
+            paths = b["plans"].gather(1, sel[..., None].expand(-1, -1, b["plans"].shape[2]))
+            z = torch.randn((len(idx) * cfg.cluster_m, cfg.model.noise), generator=gen)
+            traj, valid = clustered(decode_batch(model, b, paths, size, z), k)
+            a, f = losses(traj, b["fut"])
+            a, f = a.masked_fill(~valid, 1e6), f.masked_fill(~valid, 1e6)
+        else:
+            z = torch.randn((len(idx) * k, cfg.model.noise), generator=gen)
+            a, f = losses(decode_batch(model, b, b["plans"][:, :k], size, z), b["fut"])
+        ade.append((a.min(1).values[:, None] * cell)[:, 0])
+        fde.append((f.min(1).values[:, None] * cell)[:, 0])
+        e, _ = losses(decode_batch(model, b, b["expert"][:, None], size, torch.zeros((len(idx), cfg.model.noise))), b["fut"])
+        eade.append(e[:, 0] * cell[:, 0])
+    model.train()
+    r = {"min_ade_px": float(torch.cat(ade).mean()), "min_fde_px": float(torch.cat(fde).mean()),
+         "expert_ade_px": float(torch.cat(eade).mean())}
+    r["score"] = r["min_ade_px"] + r["min_fde_px"]
+    return r
+
+
+def train_generator(cfg: GenTrainConfig, out: str | Path | None = None, data=None, resume: bool = True,
+                    planner: PlannerModels | None = None, log=sys.stderr) -> dict:
+    """Both stages; keeps the best epoch on val in ``out``; returns a summary dict."""
+    torch.manual_seed(cfg.seed)
+    out = Path(out or default_generator_weights())
+    t_start = time.perf_counter()
+    planner = planner or PlannerModels.from_files()
+    size = planner.grid.size
+    train_sd = prepare_split("train", planner, data, log)
+    val_sd = prepare_split("val", planner, data, log)
+    rng = np.random.default_rng(cfg.seed)
+    idx_train = np.arange(len(train_sd.gd))
+    if cfg.max_train:
+        idx_train = rng.permutation(idx_train)[:cfg.max_train]
+    model = TrajectoryGenerator(cfg.model)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr_pre)
+    ckpt_path = cache_dir() / "ckpt" / f"{out.stem}.ckpt"
+    ckpt_path.parent.mkdir(parents=True, exist_ok=True)
+    start, history, best = 0, [], None
+    if resume and ckpt_path.is_file():
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        ignore = ("pre_epochs", "ft_epochs")
+        same = {k: v for k, v in ck["train_config"].items() if k not in ignore} == \
+            {k: v for k, v in cfg.as_dict().items() if k not in ignore} and ck["planner_source"] == planner.source
+        if same and ck["pre_epochs"] == cfg.pre_epochs:  # --ft-epochs may grow: training goes on
+            model.load_state_dict(ck["state_dict"])
+            opt = torch.optim.Adam(model.parameters(), lr=cfg.lr_pre if ck["epoch"] < cfg.pre_epochs else cfg.lr_ft)
+            opt.load_state_dict(ck["optimizer"])
+            start, history, best = ck["epoch"], ck["history"], ck["best"]
+            print(f"p2t-generator: resuming from {ckpt_path} at epoch {start}", file=log)
+        else:
+            print(f"p2t-generator: ignoring {ckpt_path} (different training config or planner)", file=log)
+    if cfg.init and start == 0:
+        ck = torch.load(cfg.init, map_location="cpu", weights_only=False)
+        model.load_state_dict(ck["state_dict"])
+        start = cfg.pre_epochs
+        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr_ft)
+        print(f"p2t-generator: stage 2 from {cfg.init} (stage 1 skipped)", file=log)
+    total = cfg.pre_epochs + cfg.ft_epochs
+    for epoch in range(start, total):
+        stage = "pretrain" if epoch < cfg.pre_epochs else "finetune"
+        if epoch == cfg.pre_epochs and not (cfg.init and epoch == start):  # stage 2 starts: fresh optimiser at the fine-tuning rate
+            opt = torch.optim.Adam(model.parameters(), lr=cfg.lr_ft)
+        t0 = time.perf_counter()
+        model.train()
+        erng = np.random.default_rng(cfg.seed + 1000 * epoch)
+        perm = erng.permutation(idx_train)
+        run = []
+        bar = tqdm(range(0, len(perm), cfg.batch), desc=f"p2t-generator {stage} epoch {epoch + 1}/{total}", file=log,
+                   mininterval=10.0, leave=False)
+        for s in bar:
+            idx = perm[s:s + cfg.batch]
+            b = make_batch(train_sd, idx, size, erng, cfg)
+            if stage == "pretrain":
+                z = torch.zeros((len(idx), cfg.model.noise))
+                a, f = losses(decode_batch(model, b, b["expert"][:, None], size, z), b["fut"])
+                loss = a.mean() + cfg.fde_weight * f.mean()
+            else:
+                m = cfg.cluster_m or cfg.k
+                sel = torch.from_numpy(erng.integers(0, b["plans"].shape[1], (len(idx), m)))
+                paths = b["plans"].gather(1, sel[..., None].expand(-1, -1, b["plans"].shape[2]))
+                z = torch.from_numpy(erng.standard_normal((len(idx) * m, cfg.model.noise))).float()
+                traj = decode_batch(model, b, paths, size, z)
+                if cfg.cluster_m:
+                    traj, valid = clustered(traj, cfg.k)
+                    a, f = losses(traj, b["fut"])
+                    a, f = a.masked_fill(~valid, 1e6), f.masked_fill(~valid, 1e6)
+                else:
+                    a, f = losses(traj, b["fut"])
+                loss = a.min(1).values.mean() + cfg.fde_weight * f.min(1).values.mean()
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
+            opt.step()
+            run.append(float(loss.detach()))
+            bar.set_postfix(loss=f"{np.mean(run[-50:]):.3f}", refresh=False)
+        val = validate(model, val_sd, size, cfg)
+        rec = {"epoch": epoch + 1, "stage": stage, "train_loss": float(np.mean(run)), "val": val,
+               "epoch_s": time.perf_counter() - t0}
+        history.append(rec)
+        print(f"p2t-generator epoch {epoch + 1} ({stage}): train {rec['train_loss']:.4f} val {json.dumps(val)} "
+              f"({rec['epoch_s']:.0f} s)", file=log, flush=True)
+        # selection on val: the best fine-tuned epoch (pre-trained epochs only while none is fine-tuned)
+        better = best is None or (stage == "finetune" and best["stage"] == "pretrain") or \
+            (stage == best["stage"] and val["score"] < best["val"]["score"])
+        if better:
+            best = {"epoch": epoch + 1, "stage": stage, "val": val}
+            save_generator(out, cfg, model, planner, best, history, time.perf_counter() - t_start)
+        torch.save({"train_config": cfg.as_dict(), "planner_source": planner.source, "pre_epochs": cfg.pre_epochs,
+                    "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
+                    "history": history, "best": best}, ckpt_path)
+    if out.is_file():
+        ck = torch.load(out, map_location="cpu", weights_only=False)
+        ck["history"] = history
+        torch.save(ck, out)
+    return {"out": str(out), "best": best, "train_agents": int(len(idx_train)), "wall_s": time.perf_counter() - t_start,
+            "history": history}
+
+
+def save_generator(out: Path, cfg: GenTrainConfig, model: TrajectoryGenerator, planner: PlannerModels, best: dict,
+                   history: list, wall_s: float) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    torch.save({"kind": "generator", "config": model.cfg.as_dict(), "state_dict": model.state_dict(),
+                "grid": planner.grid.as_dict(), "planner": planner.snapshot(), "train_config": cfg.as_dict(),
+                "best": best, "history": history, "wall_s_at_save": wall_s}, tmp)
+    tmp.replace(out)

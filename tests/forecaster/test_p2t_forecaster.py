@@ -1,0 +1,74 @@
+"""``p2t`` passes the forecaster contract (shapes, NaN-padded histories, determinism, no scene) and runs on SDD."""
+
+import numpy as np
+import pytest
+import torch
+
+from forecaster.api import SceneContext, load_forecaster, safe_predict
+from forecaster.models.p2t.forecaster import DEFAULT_WEIGHTS
+
+torch.set_num_threads(1)
+pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason="no trained p2t generator weights")
+FAST = {"rollouts": 40, "goals": 10}
+
+
+def straight_history(n=3, v=(1.0, 0.5)):
+    t = np.arange(8) * 0.4
+    return np.stack([np.stack([t * v[0] + 5 + i, t * v[1] + 5], axis=1) for i in range(n)])
+
+
+def small_scene():
+    img = np.full((400, 400, 3), 90, np.uint8)
+    walk = np.ones((400, 400), bool)
+    walk[:, 300:] = False
+    return SceneContext("tiny", img, 0.05, walk, None)
+
+
+@pytest.fixture(scope="module")
+def p2t():
+    return load_forecaster("p2t", **FAST)
+
+
+@pytest.mark.parametrize("scene", [None, "tiny"])
+def test_contract_shapes_and_nan_padding(p2t, scene):
+    ctx = small_scene() if scene else None
+    h = straight_history(4)
+    h[1, :6] = np.nan  # short history
+    h[2, :7] = np.nan  # a single observation: falls back to cv-noise
+    h[3] = h[3, -1]    # standing still
+    pred = safe_predict(p2t, h, ctx, k=20)
+    assert pred.trajectories.shape == (4, 20, 12, 2)
+    np.testing.assert_allclose(pred.probabilities.sum(axis=1), 1.0)
+    # every agent's modes start near its last observed position (metres)
+    first = pred.trajectories[:, :, 0]
+    assert np.all(np.linalg.norm(first - h[:, -1][:, None], axis=-1) < 2.0)
+
+
+def test_contract_empty_batch_determinism_and_seed(p2t):
+    assert safe_predict(p2t, np.zeros((0, 8, 2)), None).trajectories.shape == (0, 20, 12, 2)
+    h = straight_history(2)
+    a = p2t.predict(h, small_scene())
+    b = load_forecaster("p2t", **FAST).predict(h, small_scene())
+    np.testing.assert_array_equal(a.trajectories, b.trajectories)
+    c = load_forecaster("p2t", seed=1, **FAST).predict(h, small_scene())
+    assert not np.allclose(a.trajectories, c.trajectories)
+
+
+def test_k_and_checkpoint_path():
+    f = load_forecaster("p2t", k=5, rollouts=20, goals=5)
+    assert f.checkpoint_path == str(DEFAULT_WEIGHTS)
+    assert f.predict(straight_history(1), None).trajectories.shape == (1, 5, 12, 2)
+    with pytest.raises(ValueError, match="rollouts"):
+        load_forecaster("p2t", k=20, rollouts=10)
+
+
+def test_real_scene_beats_constant_velocity(sdd_root):
+    from forecaster.data import load_split
+    from forecaster.evaluate import evaluate
+
+    s = load_split("test", sdd_root)
+    s = s.select(np.nonzero(s.scene_id == "coupa_0")[0][:24])
+    res, traj, prob = evaluate(load_forecaster("p2t", **FAST), s, sdd_root)
+    cv, _, _ = evaluate(load_forecaster("cv"), s, sdd_root)
+    assert traj.shape == (24, 20, 12, 2) and np.isfinite(traj).all()
+    assert res.min_ade_px < cv.min_ade_px and res.min_fde_px < cv.min_fde_px
