@@ -49,6 +49,20 @@ def expand(scenario_file: str, scenario_hash: str, scenarios: Iterable[Scenario]
 _WORKER_CACHE: dict = {}
 
 
+def _init_worker() -> None:
+    """One episode per core: keep torch/BLAS in each worker process to one thread."""
+    import os
+
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
 def _forecaster(name: str):
     from forecaster.evaluate import build_forecaster
 
@@ -146,7 +160,7 @@ def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, d
                 append_record(run_dir, run_task(t, data))
                 bar.update(1)
         else:
-            with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker) as pool:
                 futures = {pool.submit(run_task, t, data): t for t in todo}
                 for fut in cf.as_completed(futures):
                     t = futures[fut]
@@ -161,6 +175,11 @@ def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, d
     return len(todo)
 
 
+def _ray_task(task: EpisodeTask, data) -> EpisodeRecord:
+    _init_worker()
+    return run_task(task, data)
+
+
 def _run_ray(todo: list[EpisodeTask], run_dir: Path, workers: int, data, address: str | None, bar) -> None:
     try:
         import ray
@@ -171,7 +190,7 @@ def _run_ray(todo: list[EpisodeTask], run_dir: Path, workers: int, data, address
         kwargs = {"address": address} if address else {"num_cpus": workers}
         ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
     try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        remote = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
         data_ref = ray.put(data)  # shipped once, shared by every task
         pending = {remote.remote(t, data_ref): t for t in todo}
         while pending:
