@@ -56,8 +56,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         from forecaster.models.p2t.bench import run_p2t_bench
 
+        from forecaster.models.p2t.bench_forecaster import bench_p2t
+
         torch.set_num_threads(args.threads)
-        print(json.dumps(run_p2t_bench(args.repeats, threads=args.threads)))
+        out = {"planner": run_p2t_bench(args.repeats, threads=args.threads),
+               "forecaster": bench_p2t(args.data, threads=args.threads)}
+        print(json.dumps(out))
         return 0
     from forecaster.bench import run_bench
 

@@ -31,7 +31,7 @@ def _agent(scene: str, sample: int, split: str, grid, data):
     a = load_scene_assets(scene, data)
     gd = build_grid_data(s.history_px, s.future_px, s.meters_per_pixel, s.scene_id, s.meta_id,
                          {scene: (a.image, a.walkable, a.ynet_mask)}, grid)
-    return gd, int(s.meta_id[0])
+    return gd, int(s.meta_id[0]), s.history_m, a.context()
 
 
 def show_figure(scene: str, sample: int, out: str | Path, split: str = "test", goal_weights=None, reward_weights=None,
@@ -43,7 +43,7 @@ def show_figure(scene: str, sample: int, out: str | Path, split: str = "test", g
 
     planner = GridPlanner(goal_weights, reward_weights)
     grid = planner.grid
-    gd, meta = _agent(scene, sample, split, grid, data)
+    gd, meta, history_m, ctx = _agent(scene, sample, split, grid, data)
     plan = planner.plan(gd, goals=goals, rollouts=1, seed=seed)
     crops, hist = torch.from_numpy(gd.crops), torch.from_numpy(gd.hist)
     with torch.no_grad():
@@ -73,7 +73,13 @@ def show_figure(scene: str, sample: int, out: str | Path, split: str = "test", g
         ("state visitation", plan.svf[0].numpy(), "magma"),
         ("roll-out paths", rgb, None),
     ]
-    fig, axes = plt.subplots(1, 8, figsize=(24, 3.4))
+    from forecaster.models.p2t.forecaster import P2TForecaster
+
+    try:  # the last panel needs the trajectory generator (part 2)
+        forecaster = P2TForecaster(seed=seed)
+    except FileNotFoundError:
+        forecaster = None
+    fig, axes = plt.subplots(1, 9 if forecaster else 8, figsize=(27 if forecaster else 24, 3.4))
     for ax, (title, img, cmap) in zip(axes, panels):
         ax.imshow(img, extent=ext, cmap=cmap, interpolation="nearest")
         ax.set_title(title, fontsize=9)
@@ -89,6 +95,11 @@ def show_figure(scene: str, sample: int, out: str | Path, split: str = "test", g
         jitter = np.random.default_rng(int(cells.sum())).normal(0, 0.06, 2)
         axes[7].plot(xy[:, 0] + jitter[0], xy[:, 1] + jitter[1], "-", color="deepskyblue", lw=1.2, alpha=0.8)
     tracks(axes[7])
+    if forecaster is not None:
+        from forecaster.models.p2t.show_generator import draw_predictions, predictions_in_agent_frame
+
+        draw_predictions(axes[8], gd, *predictions_in_agent_frame(forecaster, gd, history_m, ctx), grid.size,
+                         title="predicted trajectories (K=20, blue)")
     fig.suptitle(f"{scene} ({split}) sample {sample}, metaId {meta}; grid {grid.size}x{grid.size} cells of "
                  f"{gd.cell_px[0]:.0f} px", fontsize=10)
     fig.tight_layout()
