@@ -68,24 +68,27 @@ def bench_sweep(data, quick: bool) -> dict:
     path = Path(__file__).resolve().parent.parent / "scenarios" / "circle_crossing.py"
     from testbed.scenario_file import load_scenarios
 
-    scen = load_scenarios(path, episodes=4 if quick else 8)
+    scen = load_scenarios(path, episodes=6 if quick else 16)
     tasks = expand(str(path), file_hash(path), scen, ["cv"], "mpc")
-    out = {"episodes": len(tasks)}
+    out = {"episodes": len(tasks), "scenario": "circle_crossing.py, cv, mpc",
+           "note": "wall time includes starting the worker processes; for Ray, not ray.init (a running cluster)"}
     for label, kwargs in (("local_1", {"workers": 1}), ("local_2", {"workers": 2}), ("ray_2", {"workers": 2, "engine": "ray"})):
+        ray = None
         if kwargs.get("engine") == "ray":
             try:
-                import ray  # noqa: F401
+                import ray
             except ImportError:
                 out[label] = {"skipped": "ray not installed (pip install 'loopcast[ray]')"}
                 continue
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            try:
+            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
                 run_sweep(tasks, tmp, data=data, progress=False, **kwargs)
-            except TypeError:
-                out[label] = {"skipped": "engine not available"}
-                continue
-            wall = time.perf_counter() - t0
+                wall = time.perf_counter() - t0
+        finally:
+            if ray is not None:
+                ray.shutdown()
         out[label] = {"wall_s": wall, "episodes_per_min": len(tasks) / wall * 60.0}
     base = out["local_1"]["episodes_per_min"]
     for label in ("local_2", "ray_2"):
