@@ -201,13 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return args.fn(args)
-    except (ValueError, KeyError, FileNotFoundError) as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"testbed {args.cmd}: error: {msg}", file=sys.stderr)
-        return 2
+    from forecaster.cli import run_command
+
+    return run_command(build_parser(), argv)
 
 
 if __name__ == "__main__":
