@@ -68,7 +68,7 @@ def bench_sweep(data, quick: bool) -> dict:
     path = Path(__file__).resolve().parent.parent / "scenarios" / "circle_crossing.py"
     from testbed.scenario_file import load_scenarios
 
-    scen = load_scenarios(path, episodes=6 if quick else 16)
+    scen = load_scenarios(path, episodes=6 if quick else 32)
     tasks = expand(str(path), file_hash(path), scen, ["cv"], "mpc")
     out = {"episodes": len(tasks), "scenario": "circle_crossing.py, cv, mpc",
            "note": "wall time includes starting the worker processes; for Ray, not ray.init (a running cluster)"}

@@ -53,14 +53,12 @@ def _init_worker() -> None:
     """One episode per core: keep torch/BLAS in each worker process to one thread."""
     import os
 
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = "1"
-    try:
-        import torch
+    import sys
 
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"  # read by torch when a forecaster first imports it
+    if "torch" in sys.modules:  # already imported (e.g. a reused Ray worker): set it directly
+        sys.modules["torch"].set_num_threads(1)
 
 
 def _forecaster(name: str):
