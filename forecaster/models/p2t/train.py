@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from forecaster.checkpoint import load_checked
 from tqdm import tqdm
 
 from forecaster.models.p2t.dataset import GridData, cache_dir, load_grid_data
@@ -69,7 +71,7 @@ def load_model(path: str | Path):
     ck = torch.load(path, map_location="cpu", weights_only=False)
     cfg = ck["config"]
     model = build_model(ck["kind"], GridSpec(**cfg["grid"]), cfg["features"], cfg["width"], cfg["hidden"])
-    model.load_state_dict(ck["state_dict"])
+    load_checked(model, ck["state_dict"], path)  # a mismatch names the tensor
     model.eval()
     return model, ck
 
