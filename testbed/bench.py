@@ -26,7 +26,7 @@ def bench_episodes(data, quick: bool) -> dict:
     """Real-time factor (simulated s per wall s) of one episode per forecaster, MPC controller."""
     from testbed.control import load_controller
     from testbed.episode import run_episode
-    from testbed.sweep import _forecaster
+    from testbed.sweep import cached_forecaster
 
     from testbed.cli import default_forecasters
 
@@ -34,7 +34,7 @@ def bench_episodes(data, quick: bool) -> dict:
     ctrl = load_controller("mpc")
     out = {}
     for name in default_forecasters(scenarios):
-        fc = _forecaster(name)
+        fc = cached_forecaster(name)
         rtf, ms = [], []
         for s in scenarios:
             t0 = time.perf_counter()
@@ -62,11 +62,10 @@ def _bench_scenarios(data, quick: bool):
 
 def bench_sweep(data, quick: bool) -> dict:
     """Episodes/min of the same sweep on 1 and 2 local workers (and Ray with 2 when installed)."""
-    from testbed.scenario_file import file_hash
+    from testbed.scenario_file import file_hash, load_scenarios
     from testbed.sweep import expand, run_sweep
 
     path = Path(__file__).resolve().parent.parent / "scenarios" / "circle_crossing.py"
-    from testbed.scenario_file import load_scenarios
 
     scen = load_scenarios(path, episodes=6 if quick else 32)
     tasks = expand(str(path), file_hash(path), scen, ["cv"], "mpc")

@@ -65,10 +65,10 @@ def default_forecasters(scenarios) -> tuple[str, ...]:
 
     names = [n for n in ("static", "cv", "cv-noise") if n in available_forecasters()]
     if "p2t" in available_forecasters():
-        from forecaster.evaluate import build_forecaster
+        from testbed.sweep import cached_forecaster
 
         try:
-            build_forecaster("p2t", k=20)
+            cached_forecaster("p2t")
             names.append("p2t")
         except Exception as exc:  # noqa: BLE001 - the comparison still runs with the others
             print(f"p2t left out of the default forecasters: {exc}", file=sys.stderr)

@@ -69,15 +69,20 @@ def _forecast_from(pred_traj: np.ndarray, prob: np.ndarray, current: np.ndarray,
     return Forecast(traj, prob, radius, np.ones(len(current), bool), 0.0, FORECAST_DT_S)
 
 
+def record_base(scenario: Scenario, key: str, meta: dict | None) -> dict:
+    """The fields every EpisodeRecord of this scenario carries, ok or failed."""
+    return dict(key=key, meta=meta or {}, dt_s=scenario.dt_s, goal=tuple(map(float, scenario.goal)),
+                goal_tolerance_m=scenario.goal_tolerance_m, robot_radius_m=scenario.robot.radius_m,
+                duration_s=scenario.duration_s)
+
+
 def run_episode(scenario: Scenario, forecaster: Forecaster, controller: Controller, key: str = "",
                 data: str | Path | None = None, config: EpisodeConfig = EpisodeConfig(),
                 meta: dict | None = None) -> EpisodeRecord:
     """Run one episode; any failure (forecaster, controller, world) returns a ``failed`` record with its reason."""
     from testbed.crowd import make_world  # the world is heavy; import here keeps `testbed report` light
 
-    base = dict(key=key, meta=meta or {}, dt_s=scenario.dt_s, goal=tuple(map(float, scenario.goal)),
-                goal_tolerance_m=scenario.goal_tolerance_m, robot_radius_m=scenario.robot.radius_m,
-                duration_s=scenario.duration_s)
+    base = record_base(scenario, key, meta)
     try:
         world = make_world(scenario, data)
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
@@ -192,9 +197,8 @@ def _issue_forecast(world, forecaster: Forecaster, ctx, config: EpisodeConfig, l
         return none
     ids = snap.ids[order]
     hist = world.histories(ids)
-    future = world.logged_future(ids)
-    if hasattr(forecaster, "set_future"):
-        forecaster.set_future(future)
+    if hasattr(forecaster, "set_future"):  # the oracle: hand it the log
+        forecaster.set_future(world.logged_future(ids))
     t0 = time.perf_counter()
     pred = safe_predict(forecaster, hist, ctx)
     ms = (time.perf_counter() - t0) * 1000.0

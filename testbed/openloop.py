@@ -31,13 +31,14 @@ def forecaster_hash(forecaster) -> str:
     return h.hexdigest()[:16]
 
 
-def trajnet_test_scores(name: str, data: str | Path | None = None, k: int = 20) -> dict | None:
+def trajnet_test_scores(name: str, data: str | Path | None = None) -> dict | None:
     """``{'min_ade_px', 'min_fde_px', 'k', 'hash'}`` on the TrajNet test split, or None without SDD data."""
     from forecaster.data.trajnet import load_split
-    from forecaster.evaluate import build_forecaster, evaluate
+    from forecaster.evaluate import evaluate
+    from testbed.sweep import cached_forecaster
 
     try:
-        f = build_forecaster(name, k=k)
+        f = cached_forecaster(name)
         digest = forecaster_hash(f)
         path = cache_dir() / f"{name.replace(':', '_').replace('/', '_')}_{digest}.json"
         if path.is_file():

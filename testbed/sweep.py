@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
-from testbed.episode import EpisodeConfig, episode_key, run_episode, scenario_digest, scenario_meta
+from testbed.episode import EpisodeConfig, episode_key, record_base, run_episode, scenario_digest, scenario_meta
 from testbed.record import EpisodeRecord
 from testbed.results import append_record, finished_keys
 from testbed.scenario import Scenario
@@ -61,7 +61,8 @@ def _init_worker() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
-def _forecaster(name: str):
+def cached_forecaster(name: str):
+    """The forecaster ``name`` (K=20), loaded once per process and shared by validation, episodes and reports."""
     from forecaster.evaluate import build_forecaster
 
     if ("f", name) not in _WORKER_CACHE:
@@ -86,10 +87,9 @@ def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
             "forecaster": task.forecaster, "controller": task.controller, "seed": task.scenario.seed,
             "scene_id": task.scenario.scene_id, "scenario": scenario_meta(task.scenario),
             "scenario_digest": scenario_digest(task.scenario)}
-    base = dict(key=task.key, meta=meta, dt_s=task.scenario.dt_s, goal=tuple(task.scenario.goal),
-                duration_s=task.scenario.duration_s)
+    base = record_base(task.scenario, task.key, meta)
     try:
-        fc = _forecaster(task.forecaster)
+        fc = cached_forecaster(task.forecaster)
         meta["forecaster_checkpoint"] = getattr(fc, "checkpoint_hash", None)
     except Exception as exc:  # noqa: BLE001 - a bad forecaster fails its episodes, the sweep goes on
         return EpisodeRecord(status="failed", reason=f"forecaster {task.forecaster!r} failed to load: {exc}", **base)
@@ -110,7 +110,7 @@ def validate_tasks(tasks: list[EpisodeTask], data: str | None = None) -> None:
 
     for name in sorted({t.forecaster for t in tasks}):
         try:
-            _forecaster(name)
+            cached_forecaster(name)
         except Exception as exc:  # noqa: BLE001 - re-raised as one clear error
             raise ValueError(f"forecaster {name!r} cannot be loaded: {exc}") from exc
     for name, opts in sorted({(t.controller, t.scenario.controller_options) for t in tasks}, key=repr):
@@ -143,9 +143,12 @@ def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, d
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    keys = [t.key for t in tasks]
-    if len(set(keys)) != len(keys):
-        raise ValueError("episode keys are not unique: a scenario name repeats within a scenario file")
+    seen: set[str] = set()
+    for t in tasks:
+        if t.key in seen:
+            raise ValueError(f"episode key {t.key!r} is not unique: scenario {t.scenario.name!r} appears twice in "
+                             f"{t.scenario_file} (scenario names must be unique per file)")
+        seen.add(t.key)
     run_dir = Path(run_dir)
     done = finished_keys(run_dir, retry_failed)
     todo = [t for t in tasks if t.key not in done or done[t.key] not in (None, scenario_digest(t.scenario))]

@@ -36,17 +36,16 @@ class Forecast:
     def aligned_to(self, forecast_ids: np.ndarray, slot_ids: np.ndarray) -> "Forecast":
         """The same forecast re-indexed onto observation slots: row i is the agent ``slot_ids[i]``
         (invalid where that agent has no forecast or the slot is empty)."""
-        m, k = len(slot_ids), self.trajectories.shape[1] if self.trajectories.ndim == 4 else 1
         row_of = {int(a): r for r, a in enumerate(np.asarray(forecast_ids).tolist())}
         rows = np.array([row_of.get(int(a), -1) if a >= 0 else -1 for a in slot_ids], dtype=int)
         valid = rows >= 0
-        traj = np.zeros((m, k, self.trajectories.shape[2] if self.trajectories.ndim == 4 else 13, 2))
-        prob = np.full((m, k), 1.0 / k)
-        radius = np.zeros(m)
-        if valid.any():
-            traj[valid] = self.trajectories[rows[valid]]
-            prob[valid] = self.probabilities[rows[valid]]
-            radius[valid] = self.radius_m[rows[valid]]
+        _, k, steps, _ = self.trajectories.shape
+        traj = np.zeros((len(rows), k, steps, 2))
+        prob = np.full((len(rows), k), 1.0 / k)
+        radius = np.zeros(len(rows))
+        traj[valid] = self.trajectories[rows[valid]]
+        prob[valid] = self.probabilities[rows[valid]]
+        radius[valid] = self.radius_m[rows[valid]]
         return Forecast(traj, prob, radius, valid, self.age_s, self.dt_s)
 
     @staticmethod
