@@ -50,8 +50,11 @@ class EpisodeConfig:
     def __post_init__(self) -> None:
         if self.latency not in LATENCY_MODES:
             raise ValueError(f"EpisodeConfig.latency must be one of {LATENCY_MODES}, got {self.latency!r}")
-        if self.forecast_radius_m <= 0 or self.max_forecast_agents < 1 or self.fixed_latency_s < 0:
-            raise ValueError("EpisodeConfig: forecast_radius_m > 0, max_forecast_agents >= 1, fixed_latency_s >= 0 expected")
+        for name, ok, want in (("forecast_radius_m", self.forecast_radius_m > 0, "> 0"),
+                               ("max_forecast_agents", self.max_forecast_agents >= 1, ">= 1"),
+                               ("fixed_latency_s", self.fixed_latency_s >= 0, ">= 0")):
+            if not ok:
+                raise ValueError(f"EpisodeConfig.{name} must be {want}, got {getattr(self, name)!r}")
         if self.timeout_s is not None and self.timeout_s <= 0:
             raise ValueError(f"EpisodeConfig.timeout_s must be > 0 or None, got {self.timeout_s}")
 
