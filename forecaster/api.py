@@ -2,21 +2,24 @@
 
 A forecaster maps the last 8 positions of N agents (metres, 0.4 s apart, oldest first,
 NaN where not yet observed) and an optional scene to K future trajectories per agent
-with probabilities. Forecasters are looked up by registered name or by import path
-``package.module:ClassName`` so a team plugs in its own without editing loopcast.
+with probabilities. Optional behaviour is declared, never guessed from attributes:
+``LoggedFutureForecaster`` (an oracle: it is handed the logged future), ``SceneFreeForecaster``
+(needs no scene context), ``HasCheckpointId`` (names the weights its output depends on).
+The name registry and the loader live in ``forecaster.registry``.
 """
 
 from __future__ import annotations
 
-import importlib
-from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, runtime_checkable
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-HISTORY_STEPS = 8
-HORIZON_STEPS = 12
-FORECAST_DT_S = 0.4
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
+
+__all__ = ["FORECAST_DT_S", "HISTORY_STEPS", "HORIZON_STEPS", "Forecaster", "ForecasterError", "LoggedFutureForecaster",
+           "Prediction", "SceneContext", "SceneFreeForecaster", "HasCheckpointId", "safe_predict", "validate_prediction"]
 
 
 @dataclass(frozen=True)
@@ -70,68 +73,35 @@ class Forecaster(Protocol):
     def predict(self, history: np.ndarray, scene: SceneContext | None) -> Prediction: ...
 
 
+class LoggedFutureForecaster(ABC):
+    """Declares an oracle: the caller hands it the agents' logged future (ground truth).
+
+    Only forecasters that subclass this ever see the future; the episode record says so
+    (``meta['uses_logged_future']``)."""
+
+    name: str
+
+    @abstractmethod
+    def predict_with_future(self, history: np.ndarray, scene: "SceneContext | None", future: np.ndarray) -> "Prediction":
+        """``future``: float [N, 12, 2] metres, the logged positions (NaN where the log ends)."""
+
+    def predict(self, history: np.ndarray, scene: "SceneContext | None") -> "Prediction":
+        raise ForecasterError(f"forecaster {self.name!r} is an oracle: call predict_with_future(history, scene, future)")
+
+
+class SceneFreeForecaster:
+    """Declares that ``predict`` ignores the scene: callers may pass ``scene=None`` and skip loading it."""
+
+
+@runtime_checkable
+class HasCheckpointId(Protocol):
+    """A forecaster that names what its output depends on (weights, fitted parameters) as a short digest."""
+
+    def checkpoint_id(self) -> str: ...
+
+
 class ForecasterError(RuntimeError):
     """A forecaster raised or returned an invalid prediction; the message names it."""
-
-
-@dataclass(frozen=True)
-class RegistryEntry:
-    factory: Callable[..., Forecaster]
-    description: str
-    evaluation_only: bool = False
-    extra: dict[str, Any] = field(default_factory=dict)
-
-
-_REGISTRY: dict[str, RegistryEntry] = {}
-
-
-def register(name: str, description: str, evaluation_only: bool = False):
-    """Class decorator adding a forecaster to the name registry."""
-
-    def wrap(cls):
-        _REGISTRY[name] = RegistryEntry(cls, description, evaluation_only)
-        return cls
-
-    return wrap
-
-
-def available_forecasters() -> dict[str, str]:
-    """Registered names and one-line descriptions."""
-    _import_builtin_models()
-    return {k: v.description for k, v in sorted(_REGISTRY.items())}
-
-
-def _import_builtin_models() -> None:
-    importlib.import_module("forecaster.models")
-
-
-def load_forecaster(spec: str, **kwargs: Any) -> Forecaster:
-    """Build a forecaster from a registered name or ``package.module:ClassName``."""
-    _import_builtin_models()
-    if spec in _REGISTRY:
-        obj = _REGISTRY[spec].factory(**kwargs)
-    elif ":" in spec:
-        module_name, _, class_name = spec.partition(":")
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError as exc:
-            raise ValueError(f"forecaster {spec!r}: cannot import module {module_name!r}: {exc}") from exc
-        if not hasattr(module, class_name):
-            raise ValueError(f"forecaster {spec!r}: module {module_name!r} has no attribute {class_name!r}")
-        obj = getattr(module, class_name)(**kwargs)
-    else:
-        raise ValueError(
-            f"unknown forecaster {spec!r}; registered names: {', '.join(sorted(_REGISTRY))}, "
-            "or give an import path 'package.module:ClassName'"
-        )
-    if not callable(getattr(obj, "predict", None)):
-        raise ValueError(f"forecaster {spec!r}: object of type {type(obj).__name__} has no predict() method")
-    if not getattr(obj, "name", None):
-        try:
-            obj.name = spec
-        except AttributeError:
-            pass
-    return obj
 
 
 def validate_prediction(pred: Any, num_agents: int, name: str, k: int | None = None) -> Prediction:
@@ -161,11 +131,19 @@ def validate_prediction(pred: Any, num_agents: int, name: str, k: int | None = N
     return Prediction(traj.astype(np.float64, copy=False), prob.astype(np.float64, copy=False), FORECAST_DT_S)
 
 
-def safe_predict(forecaster: Forecaster, history: np.ndarray, scene: SceneContext | None, k: int | None = None) -> Prediction:
-    """Call ``predict`` and validate; any exception becomes a ForecasterError naming the forecaster."""
+def safe_predict(forecaster: Forecaster, history: np.ndarray, scene: SceneContext | None, k: int | None = None,
+                 future: np.ndarray | None = None) -> Prediction:
+    """Call ``predict`` (or, for a declared oracle, ``predict_with_future``) and validate; any exception
+    becomes a ForecasterError naming the forecaster. ``future`` is used only by ``LoggedFutureForecaster``s."""
     name = getattr(forecaster, "name", type(forecaster).__name__)
     try:
-        pred = forecaster.predict(history, scene)
+        if isinstance(forecaster, LoggedFutureForecaster):
+            if future is None:
+                raise ForecasterError(f"forecaster {name!r} is an oracle and needs the logged future, which this caller "
+                                      f"does not have (synthetic crowds have none)")
+            pred = forecaster.predict_with_future(history, scene, future)
+        else:
+            pred = forecaster.predict(history, scene)
     except ForecasterError:
         raise
     except Exception as exc:  # noqa: BLE001 - re-raised with the forecaster's name

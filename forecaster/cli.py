@@ -11,7 +11,7 @@ import numpy as np
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from forecaster.api import available_forecasters
+    from forecaster.registry import available_forecasters
 
     for name, desc in available_forecasters().items():
         print(f"{name:<10} {desc}")

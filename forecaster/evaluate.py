@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from forecaster.api import Forecaster, load_forecaster, safe_predict
+from forecaster.api import Forecaster, SceneFreeForecaster, safe_predict
+from forecaster.registry import load_forecaster
 from forecaster.data.scenes import load_onroad_mask, load_scene_assets
 from forecaster.data.trajnet import TrajnetSamples
 from forecaster.metrics import offroad_fraction, summarize
@@ -47,25 +47,14 @@ class EvalResult:
 
 
 def build_forecaster(name: str, k: int | None = None, seed: int = 0) -> Forecaster:
-    """Load by name/path, passing ``k`` and ``seed`` only to forecasters that accept them."""
-    from forecaster.api import _REGISTRY, _import_builtin_models
-
-    _import_builtin_models()
-    factory = _REGISTRY[name].factory if name in _REGISTRY else None
-    kwargs = {}
-    if factory is not None:
-        params = inspect.signature(factory).parameters
-        if k is not None and "k" in params:
-            kwargs["k"] = k
-        if "seed" in params:
-            kwargs["seed"] = seed
-    return load_forecaster(name, **kwargs)
+    """Load by name/path (``forecaster.registry.load_forecaster``; k and seed go where accepted)."""
+    return load_forecaster(name, k=k, seed=seed)
 
 
 def predict_samples(forecaster: Forecaster, samples: TrajnetSamples, data: str | Path | None = None,
                     batch_size: int = 512) -> tuple[np.ndarray, np.ndarray]:
     """Predict every sample, scene by scene; returns (trajectories [N,K,12,2] px, probabilities [N,K])."""
-    needs_scene = getattr(forecaster, "needs_scene", True)
+    needs_scene = not isinstance(forecaster, SceneFreeForecaster)
     hist_m = samples.history_m
     out_traj: list[np.ndarray | None] = [None] * len(samples)
     out_prob: list[np.ndarray | None] = [None] * len(samples)
@@ -74,9 +63,7 @@ def predict_samples(forecaster: Forecaster, samples: TrajnetSamples, data: str |
         ctx = load_scene_assets(scene, data).context() if needs_scene else None
         for s in range(0, len(idx), batch_size):
             b = idx[s:s + batch_size]
-            if hasattr(forecaster, "set_future"):
-                forecaster.set_future(samples.future_m[b])
-            pred = safe_predict(forecaster, hist_m[b], ctx)
+            pred = safe_predict(forecaster, hist_m[b], ctx, future=samples.future_m[b])
             mpp = samples.meters_per_pixel[b][:, None, None, None]
             for j, i in enumerate(b):
                 out_traj[i] = pred.trajectories[j] / mpp[j]

@@ -18,7 +18,7 @@ CROWD_MODE = "replay"
 def scenarios(data=None, scenes=None, episodes: int = 14, seed: int = 0, crowd_mode: str = CROWD_MODE):
     """``episodes`` crossings per scene, spread over 3 start times, seeded."""
     from testbed.placement import crossings
-    from testbed.scene import load_scene
+    from testbed.world.scene import load_scene
 
     for scene_id in scenes or HEADLINE_SCENES:
         scene = load_scene(scene_id, data)

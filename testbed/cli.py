@@ -6,125 +6,127 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    """Everything ``testbed run`` / ``testbed sweep`` take besides the scenario files.
 
-def run_scenario_file(path: str, forecasters: list[str] | None = None, controller: str | None = None,
-                      out: str | None = None, workers: int = 1, data: str | None = None, episodes: int | None = None,
-                      scene: list[str] | None = None, seed: int | None = None, video: bool = False,
-                      latency: str = "none", progress: bool = True, print_table: bool = True,
-                      engine: str = "local", address: str | None = None, timeout_s: float | None = None) -> dict:
+    Attributes:
+        forecasters: names or ``package.module:ClassName`` (None: static, cv, cv-noise, p2t, oracle where possible).
+        controllers: controller specs (None: each scenario's own).
+        seeds: scenario seeds (None: the file's default).
+        out: run folder (None: runs/<first scenario file's stem>).
+        workers: parallel episodes (local processes or Ray CPUs).
+        data: SDD root (None: $LOOPCAST_SDD).
+        episodes: episodes per scene, for scenario files that accept it.
+        scenes: SDD videos, for scenario files that accept them.
+        video: also write one MP4 per forecaster (rendered from the record).
+        latency: forecaster latency in the loop (none, measured, fixed).
+        progress: show a progress bar; print_table: print the side-by-side table at the end.
+        engine: local or ray; address: a Ray cluster (auto or HOST:PORT).
+        timeout_s: wall-clock limit of one episode.
+    """
+
+    forecasters: tuple[str, ...] | None = None
+    controllers: tuple[str, ...] | None = None
+    seeds: tuple[int, ...] | None = None
+    out: str | None = None
+    workers: int = 1
+    data: str | None = None
+    episodes: int | None = None
+    scenes: tuple[str, ...] | None = None
+    video: bool = False
+    latency: str = "none"
+    progress: bool = True
+    print_table: bool = True
+    engine: str = "local"
+    address: str | None = None
+    timeout_s: float | None = None
+
+
+def run_scenario_file(path: str, options: RunOptions = RunOptions()) -> dict:
     """The main job: every forecaster on the scenario file's identical episodes, then the side-by-side table."""
-    return run_sweep_files([path], forecasters, [controller] if controller else None,
-                           [seed] if seed is not None else None, out or str(Path("runs") / Path(path).stem), workers,
-                           data, episodes, scene, video, latency, progress, print_table, engine, address, timeout_s)
+    return run_sweep_files([path], replace(options, out=options.out or str(Path("runs") / Path(path).stem)))
 
 
-def run_sweep_files(paths: list[str], forecasters: list[str] | None = None, controllers: list[str] | None = None,
-                    seeds: list[int] | None = None, out: str | None = None, workers: int = 1, data: str | None = None,
-                    episodes: int | None = None, scene: list[str] | None = None, video: bool = False,
-                    latency: str = "none", progress: bool = True, print_table: bool = True,
-                    engine: str = "local", address: str | None = None, timeout_s: float | None = None) -> dict:
+def run_sweep_files(paths: list[str], options: RunOptions = RunOptions()) -> dict:
     """A sweep: scenario files × scenes × forecasters × controllers × seeds. Every input is validated
     (names, options, scenes, start/goal, time windows) before the first episode runs."""
-    from testbed.episode import EpisodeConfig
-    from testbed.report import markdown_table, summarize_run
-    from testbed.scenario_file import file_hash, load_scenarios
-    from testbed.sweep import expand, run_sweep, validate_tasks
+    from testbed import plugins
+    from testbed.runs.episode import EpisodeConfig
+    from testbed.runs.report import markdown_table, summarize_run
+    from testbed.runs.sweep import expand, run_sweep, validate_tasks
+    from testbed.scenario.loader import file_hash, load_scenarios
 
-    config = EpisodeConfig(latency=latency, timeout_s=timeout_s)
+    o = options
+    config = EpisodeConfig(latency=o.latency, timeout_s=o.timeout_s)
     tasks = []
-    all_scenarios = []
     for path in paths:
-        for sd in seeds or [None]:
-            scenarios = load_scenarios(path, data=data, scenes=scene, episodes=episodes, seed=sd)
-            all_scenarios.extend(scenarios)
-            names = list(forecasters or default_forecasters(scenarios))
-            _validate_names(names, controllers)
-            for ctrl in controllers or [None]:
+        for sd in o.seeds or [None]:
+            scenarios = load_scenarios(path, data=o.data, scenes=list(o.scenes) if o.scenes else None,
+                                       episodes=o.episodes, seed=sd)
+            names = list(o.forecasters or plugins.default_forecasters(scenarios))
+            plugins.check_names(names, list(o.controllers or []))
+            for ctrl in o.controllers or [None]:
                 tasks.extend(expand(str(path), file_hash(path), scenarios, names, ctrl, config))
-    validate_tasks(tasks, data)
-    out_dir = Path(out or Path("runs") / Path(paths[0]).stem)
+    validate_tasks(tasks, o.data)
+    out_dir = Path(o.out or Path("runs") / Path(paths[0]).stem)
     t0 = time.perf_counter()
-    ran = run_sweep(tasks, out_dir, workers=workers, data=data, progress=progress, engine=engine, address=address)
+    ran = run_sweep(tasks, out_dir, workers=o.workers, data=o.data, progress=o.progress, engine=o.engine, address=o.address)
     wall = time.perf_counter() - t0
-    summary = summarize_run(out_dir, data)
-    if video:
-        _videos(tasks, out_dir, data)
-    if print_table:
+    summary = summarize_run(out_dir, o.data)
+    if o.video:
+        _videos(out_dir, o.data)
+    if o.print_table:
         print(markdown_table(summary))
         print(f"\n{len(tasks)} episodes ({ran} run now, {len(tasks) - ran} already in {out_dir}) in {wall:.1f} s "
               f"-> {out_dir}/summary.md", file=sys.stderr)
     return summary
 
 
-def default_forecasters(scenarios) -> tuple[str, ...]:
-    """static, cv, cv-noise, p2t when its weights exist, and oracle where logged futures exist (not synthetic crowds)."""
-    from forecaster.api import available_forecasters
-
-    names = [n for n in ("static", "cv", "cv-noise") if n in available_forecasters()]
-    if "p2t" in available_forecasters():
-        from testbed.sweep import cached_forecaster
-
-        try:
-            cached_forecaster("p2t")
-            names.append("p2t")
-        except Exception as exc:  # noqa: BLE001 - the comparison still runs with the others
-            print(f"p2t left out of the default forecasters: {exc}", file=sys.stderr)
-    if all(s.agent_source != "synthetic" for s in scenarios):
-        names.append("oracle")
-    return tuple(names)
-
-
-def _validate_names(forecasters: list[str], controllers: list[str] | None) -> None:
-    """Unknown names fail before anything runs, listing the valid ones."""
-    from forecaster.api import available_forecasters
-
-    known = available_forecasters()
-    for n in forecasters:
-        if n not in known and ":" not in n:
-            raise ValueError(f"unknown forecaster {n!r}; registered: {', '.join(known)} (or package.module:ClassName)")
-    from testbed.control import CONTROLLERS
-
-    for c in controllers or []:
-        if c not in CONTROLLERS and ":" not in c:
-            raise ValueError(f"unknown controller {c!r}; registered: {', '.join(sorted(CONTROLLERS))} (or package.module:ClassName)")
-
-
-def _videos(tasks, out_dir: Path, data) -> None:
-    """One MP4 per forecaster of the first scenario (re-run with rendering; same seed, same episode)."""
-    from dataclasses import replace
-
-    from testbed.sweep import run_task
+def _videos(out_dir: Path, data) -> None:
+    """One MP4 per forecaster of the first episode key, rendered from the record (no re-simulation)."""
+    from testbed.render import render_record_video
+    from testbed.runs.results import read_records
 
     seen = set()
-    for t in tasks:
-        if t.forecaster in seen:
+    for rec in sorted(read_records(out_dir), key=lambda r: r.key):
+        fc = rec.meta.get("forecaster", "?")
+        if fc in seen or not rec.ok:
             continue
-        seen.add(t.forecaster)
-        vid = out_dir / f"video_{t.forecaster.replace(':', '_')}_{t.scenario.name}.mp4"
-        run_task(replace(t, config=replace(t.config, video_path=str(vid))), data)
+        seen.add(fc)
+        name = rec.meta.get("scenario", {}).get("name", "episode")
+        render_record_video(rec, out_dir / f"video_{fc.replace(':', '_')}_{name}.mp4", data)
+
+
+def _options(args: argparse.Namespace, **extra) -> RunOptions:
+    return RunOptions(forecasters=tuple(args.forecaster) if args.forecaster else None, out=args.out, workers=args.workers,
+                      data=args.data, episodes=args.episodes, scenes=tuple(args.scene) if args.scene else None,
+                      video=args.video, latency=args.latency, progress=not args.no_progress, engine=args.engine,
+                      address=args.address, timeout_s=args.timeout_s, **extra)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    run_scenario_file(args.scenario_file, args.forecaster, args.controller, args.out, args.workers, args.data,
-                      args.episodes, args.scene, args.seed, args.video, args.latency, not args.no_progress,
-                      engine=args.engine, address=args.address, timeout_s=args.timeout_s)
+    run_scenario_file(args.scenario_file, _options(args, controllers=(args.controller,) if args.controller else None,
+                                                   seeds=(args.seed,) if args.seed is not None else None))
     return 0
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    run_sweep_files(args.scenario_files, args.forecaster, args.controller, args.seeds, args.out, args.workers, args.data,
-                    args.episodes, args.scene, args.video, args.latency, not args.no_progress, True, args.engine,
-                    args.address, args.timeout_s)
+    run_sweep_files(args.scenario_files, _options(args, controllers=tuple(args.controller) if args.controller else None,
+                                                  seeds=tuple(args.seeds) if args.seeds else None))
     return 0
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from testbed.report import markdown_table, summarize_run
+    from testbed.runs.report import markdown_table, summarize_run
 
     print(markdown_table(summarize_run(args.run_dir, args.data, trajnet=not args.no_trajnet)))
+    if args.video:
+        _videos(Path(args.run_dir), args.data)
     return 0
 
 
@@ -181,6 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("report", help="rebuild tables and plots of a run folder from episodes.jsonl")
     sp.add_argument("run_dir")
     sp.add_argument("--no-trajnet", action="store_true", help="skip the TrajNet test columns")
+    sp.add_argument("--video", action="store_true", help="also write one MP4 per forecaster, from the records")
     sp.add_argument("--data", default=None)
     sp.set_defaults(fn=_cmd_report)
 

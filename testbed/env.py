@@ -8,6 +8,11 @@ A thin layer (DESIGN.md lesson 3): ``reset`` builds a World from the Scenario, `
   world metres) of the nearest agents, zero where ``agent_mask`` [M, 8] (int8) is 0;
 * ``agent_velocity`` float32 [M, 2], ``agent_radius`` float32 [M] (0 for empty slots).
 
+With ``forecaster`` (a name, ``package.module:ClassName`` or an instance) the env runs the episode
+core's forecast schedule every 0.4 s and returns the forecast the agent may act on in
+``info['forecast']`` (a ``Forecast`` aligned to the observation's slots): the same loop as
+``testbed run``, with the agent's action as the command.
+
 Reward (RewardConfig, after CrowdNav, Chen et al. 2019): progress towards the goal in metres,
 +``goal_reward`` on arrival, −``collision_penalty`` for every step the robot overlaps an agent
 or obstacle, and the discomfort term −``proximity_weight`` × (``proximity_m`` − d) × dt while
@@ -17,7 +22,6 @@ at a contact onset with ``scenario.end_on_collision``); ``truncated`` at the tim
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,13 +30,17 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from forecaster.api import Forecaster
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS
 from testbed.control.base import Forecast
-from testbed.crowd import CrowdParams, make_world, tracks_from_annotations
-from testbed.scenario import Scenario, SyntheticCrowd
-from testbed.world import StepResult, World
+from testbed.placement import busiest_line, circle_crossing
+from testbed.runs.episode import Episode, EpisodeConfig
+from testbed.scenario.spec import Scenario
+from testbed.world.crowd import CrowdParams
+from testbed.world.physics import StepResult, World
+from testbed.world.sources import make_world
 
 BOUND_M = 1.0e4  # finite bounds of position boxes (gymnasium warns on infinite ones)
-HISTORY_STEPS, HISTORY_DT_S = 8, 0.4
 
 
 @dataclass(frozen=True)
@@ -52,81 +60,28 @@ class RewardConfig:
     proximity_weight: float = 0.5
 
 
-def circle_crossing_scenario(duration_s: float = 25.0, crowd_mode: str = "replay", seed: int = 0) -> Scenario:
-    """CrowdNav's default: robot from (0, −4) to (0, 4) around the plaza centre, 6 agents on a 4 m circle."""
-    cfg = SyntheticCrowd()
-    c = cfg.plaza_size_m / 2.0
-    return Scenario(name="circle_crossing", scene_id="synthetic", agent_source="synthetic", duration_s=duration_s,
-                    robot_start=(c, c - cfg.radius_m, math.pi / 2), goal=(c, c + cfg.radius_m), crowd_mode=crowd_mode,
-                    seed=seed, synthetic=cfg, controller="straight")
-
-
-def default_scenario(scene_id: str = "little_0", data: str | Path | None = None, duration_s: float = 20.0,
-                     start_s: float | None = None, crowd_mode: str = "replay") -> Scenario:
-    """A ready episode on any scene: a clear start and a goal 8-14 m away along a clear straight line,
-    the pair chosen (deterministically) where the most moving logged agents pass near the line.
-    ``start_s`` None starts at the first annotated frame."""
-    if scene_id == "synthetic":
-        return circle_crossing_scenario(duration_s, crowd_mode)
-    from forecaster.data.root import resolve_data_root
-    from testbed.crowd import _annotations
-    from testbed.scene import clearance_map, free_points, load_scene
-
-    root = resolve_data_root(data)
-    scene = load_scene(scene_id, root)
-    ann = _annotations(scene_id, root)
-    start_s = float(ann.frame.min()) / 30.0 if start_s is None else float(start_s)
-    tracks = tracks_from_annotations(ann, scene.meters_per_pixel, start_s, duration_s, 0.4)
-    at0 = tracks.positions_m[:, tracks.history_steps]
-    at0 = at0[np.isfinite(at0[:, 0])]
-    window = tracks.positions_m[:, tracks.history_steps:]
-    moving = np.linalg.norm(np.diff(window, axis=1), axis=2) > 0.3 * 0.4  # parked cars are not traffic
-    traffic = window[:, 1:][moving]
-    clear = clearance_map(scene)
-    pts = free_points(scene, 1.0, max_points=300)
-    pts = pts[np.random.default_rng(0).permutation(len(pts))]  # candidates spread over the scene, not row by row
-    best, best_score = None, -1
-    for s in pts[:60]:
-        if len(at0) and np.min(np.linalg.norm(at0 - s, axis=1)) < 2.5:
-            continue
-        d = np.linalg.norm(pts - s, axis=1)
-        for g in pts[(d > 8.0) & (d < 14.0)][:40]:
-            line = s + np.linspace(0, 1, 60)[:, None] * (g - s)
-            px = np.floor(scene.to_pixels(line)).astype(int)
-            if np.min(clear[px[:, 1], px[:, 0]]) < 0.6:
-                continue
-            score = int(np.sum(_segment_distance(traffic, s, g) < 2.0)) if len(traffic) else 0
-            if score > best_score:
-                best, best_score = (s, g), score
-    if best is None:
-        raise ValueError(f"default_scenario: no clear start/goal pair found in scene {scene_id!r}")
-    s, g = best
-    heading = float(np.arctan2(g[1] - s[1], g[0] - s[0]))
-    return Scenario(name=f"{scene_id}_default", scene_id=scene_id, start_s=start_s, duration_s=duration_s,
-                    robot_start=(float(s[0]), float(s[1]), heading), goal=(float(g[0]), float(g[1])),
-                    crowd_mode=crowd_mode, controller="straight")
-
-
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
-
-
 class SDDCrowdNavEnv(gym.Env):
     """Robot navigation among an SDD crowd (or the synthetic one), built from a ``Scenario``.
 
-    ``scenario`` None uses ``default_scenario()`` (little_0, needs the SDD root). ``reset(seed=s)``
+    ``scenario`` None uses ``busiest_line('little_0')`` (needs the SDD root). ``reset(seed=s)``
     sets the scenario's seed (the synthetic crowd's placement); ``reset()`` continues with
     seed + 1 (the first one, or one that switches scenario, uses the scenario's own seed).
-    ``options={'scenario': Scenario}`` switches scenario (same max_observed_agents).
+    ``options={'scenario': Scenario}`` switches scenario (same max_observed_agents). ``forecaster``
+    (name, import path or instance; None: no forecasts) and ``episode`` (EpisodeConfig) set the loop.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, scenario: Scenario | None = None, data: str | Path | None = None, render_mode: str | None = None,
-                 reward: RewardConfig = RewardConfig(), crowd_params: CrowdParams = CrowdParams()) -> None:
+                 reward: RewardConfig = RewardConfig(), crowd_params: CrowdParams = CrowdParams(),
+                 forecaster: str | Forecaster | None = None, episode: EpisodeConfig = EpisodeConfig()) -> None:
         self.scenario = scenario if scenario is not None else self._default_scenario(data)
+        if isinstance(forecaster, str):
+            from testbed import plugins
+
+            forecaster = plugins.forecaster(forecaster)
+        self.forecaster, self.episode_config = forecaster, episode
+        self.episode: Episode | None = None
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}, expected None or one of {self.metadata['render_modes']}")
         self.data, self.render_mode, self.reward_config, self.crowd_params = data, render_mode, reward, crowd_params
@@ -151,7 +106,7 @@ class SDDCrowdNavEnv(gym.Env):
         self._renderer = None
 
     def _default_scenario(self, data: str | Path | None) -> Scenario:
-        return default_scenario("little_0", data)
+        return busiest_line("little_0", data)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -168,7 +123,10 @@ class SDDCrowdNavEnv(gym.Env):
             self._episode_seed = int(seed)
         else:
             self._episode_seed = self.scenario.seed if self._episode_seed is None or switched else self._episode_seed + 1
-        self.world = make_world(self.scenario.with_(seed=self._episode_seed), self.data, self.crowd_params)
+        scenario = self.scenario.with_(seed=self._episode_seed)
+        self.world = make_world(scenario, self.data, self.crowd_params, self.episode_config.recorder)
+        self.episode = Episode(scenario, self.forecaster, None, config=self.episode_config, world=self.world)
+        self.episode.prepare()
         self._forecast = None
         return self._observation(), self._info(None)
 
@@ -177,14 +135,16 @@ class SDDCrowdNavEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=float).reshape(2)
         before = self.world.goal_distance_m
-        res = self.world.step(float(a[0]), float(a[1]))
+        res = self.episode.advance((float(a[0]), float(a[1])))
+        if not self.episode.done:
+            self.episode.prepare()  # the forecast the agent may act on at its next decision
         rc = self.reward_config
         reward = rc.progress_weight * (before - self.world.goal_distance_m)
         if res.in_contact:
             reward -= rc.collision_penalty
         if res.min_dist_agents_m < rc.proximity_m:
             reward -= rc.proximity_weight * (rc.proximity_m - max(res.min_dist_agents_m, 0.0)) * self.world.dt_s
-        terminated = self.world.reached_goal or (self.scenario.end_on_collision and bool(res.contact_onsets))
+        terminated = self.episode.terminated or self.episode.stopped
         if self.world.reached_goal:
             reward += rc.goal_reward
         truncated = self.world.done and not terminated
@@ -201,7 +161,7 @@ class SDDCrowdNavEnv(gym.Env):
             from testbed.render import FrameRenderer
 
             self._renderer = FrameRenderer(self.world.scene)
-        return self._renderer.draw(self.world, self._forecast)
+        return self._renderer.draw(self.world, self._forecast if self._forecast is not None else self.episode.forecast_seen)
 
     def _observation(self) -> dict[str, np.ndarray]:
         w = self.world
@@ -214,7 +174,7 @@ class SDDCrowdNavEnv(gym.Env):
         rad = np.zeros(m, np.float32)
         used = slots >= 0
         if used.any():
-            hist = w.histories(slots[used], HISTORY_STEPS, HISTORY_DT_S)
+            hist = w.histories(slots[used], HISTORY_STEPS, FORECAST_DT_S)
             ok = np.isfinite(hist).all(axis=2)
             agents[used] = np.clip(np.nan_to_num(hist), -BOUND_M, BOUND_M)
             mask[used] = ok
@@ -233,6 +193,8 @@ class SDDCrowdNavEnv(gym.Env):
         d_ag, d_ob = w.surface_distances()
         info: dict[str, Any] = {"time_s": w.time_s, "goal_distance_m": w.goal_distance_m, "min_dist_agents_m": d_ag,
                                 "min_dist_obstacles_m": d_ob, "reached_goal": w.reached_goal, "clipped_count": w.clipped_count}
+        if self.forecaster is not None and self.episode is not None:
+            info["forecast"] = self.episode.forecast_seen
         if res is not None:
             info.update(clipped=res.clipped, command=res.command, contact_onsets=[e.to_dict() for e in res.contact_onsets],
                         contact_ends=[e.to_dict() for e in res.contact_ends], in_contact=res.in_contact)
@@ -243,15 +205,4 @@ class CircleCrossingEnv(SDDCrowdNavEnv):
     """The embedded default: CrowdNav circle crossing on the synthetic plaza (no data needed)."""
 
     def _default_scenario(self, data: str | Path | None) -> Scenario:
-        return circle_crossing_scenario()
-
-
-def register_envs() -> None:
-    """Register the environment ids (idempotent; runs on import of testbed.env)."""
-    for env_id, entry in (("loopcast/SDDCrowdNav-v0", "testbed.env:SDDCrowdNavEnv"),
-                          ("loopcast/CircleCrossing-v0", "testbed.env:CircleCrossingEnv")):
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry)
-
-
-register_envs()
+        return circle_crossing()

@@ -1,14 +1,20 @@
-"""Start/goal helpers: robot crossings on walkable ground that cut across the crowd's dominant flow."""
+"""Scenario construction helpers, in one place: the circle crossing, robot crossings of an SDD crowd's
+dominant flow, the busiest clear line of a scene, and a free standing point."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from forecaster.constants import RAW_FPS
 from forecaster.data.annotations import load_annotations, resample
 from testbed.control.global_path import GlobalPlanner, build_cost_grid
-from testbed.scene import Scene
+from testbed.scenario.spec import Scenario, SyntheticCrowd
+from testbed.world.crowd import AgentTracks, tracks_from_annotations
+from testbed.world.scene import Scene, clearance_map, free_points
 
 MOVING_SPEED_MPS = 0.3
 
@@ -104,3 +110,84 @@ def crossings(scene: Scene, scene_id: str, data, n: int, duration_s: float, seed
         else:
             raise ValueError(f"scene {scene_id}: no walkable {length_m} m crossing found at t={s:.1f} s after 200 tries")
     return out
+
+
+def circle_crossing(name: str = "circle_crossing", seed: int = 0, duration_s: float = 20.0, crowd_mode: str = "reactive",
+                    num_agents: int = 6, plaza_size_m: float = 14.0, controller: str = "mpc") -> Scenario:
+    """CrowdNav-style circle crossing on the empty synthetic plaza (the embedded default, no data).
+
+    ``num_agents`` social-force pedestrians start on a 4 m circle and walk to the opposite side
+    (the seed changes their angles and speeds); the robot crosses the circle through its centre,
+    from 4.5 m below it to 4.5 m above (image rows), so it starts and ends outside the circle.
+    """
+    c = plaza_size_m / 2.0
+    return Scenario(name=name, scene_id="synthetic", agent_source="synthetic", duration_s=duration_s,
+                    robot_start=(c, c + 4.5, -math.pi / 2), goal=(c, c - 4.5), crowd_mode=crowd_mode, seed=seed,
+                    synthetic=SyntheticCrowd(layout="circle", num_agents=num_agents, radius_m=4.0, plaza_size_m=plaza_size_m),
+                    controller=controller)
+
+
+def standing_point(scene: Scene, tracks: AgentTracks, clearance_m: float = 1.0) -> tuple[float, float]:
+    """A walkable point at least ``clearance_m`` from obstacles and 1 m clear of every agent at the start."""
+    pts = free_points(scene, clearance_m)
+    at0 = tracks.positions_m[:, tracks.history_steps]
+    at0 = at0[np.isfinite(at0[:, 0])]
+    if len(at0):
+        gap = np.linalg.norm(pts[:, None] - at0[None], axis=2).min(axis=1)
+        pts = pts[gap > 1.0 + tracks.radius_m.max(initial=0.3)]
+    if len(pts) == 0:
+        raise ValueError(f"scene {scene.scene_id!r}: no walkable point {clearance_m} m clear of obstacles and agents")
+    return float(pts[0, 0]), float(pts[0, 1])
+
+
+def busiest_line(scene_id: str = "little_0", data: str | Path | None = None, duration_s: float = 20.0,
+                 start_s: float | None = None, crowd_mode: str = "replay", controller: str = "straight") -> Scenario:
+    """A ready episode on any scene: a clear start and a goal 8-14 m away along a clear straight line,
+    the pair chosen (deterministically) where the most moving logged agents pass near the line.
+    ``start_s`` None starts at the first annotated frame; ``scene_id='synthetic'`` is the circle crossing."""
+    if scene_id == "synthetic":
+        return circle_crossing(duration_s=duration_s, crowd_mode=crowd_mode, controller=controller)
+    from forecaster.data.root import resolve_data_root
+    from testbed.world.scene import load_scene
+    from testbed.world.sources import cached_annotations
+
+    root = resolve_data_root(data)
+    scene = load_scene(scene_id, root)
+    ann = cached_annotations(scene_id, root)
+    start_s = float(ann.frame.min()) / RAW_FPS if start_s is None else float(start_s)
+    tracks = tracks_from_annotations(ann, scene.meters_per_pixel, start_s, duration_s, 0.4)
+    at0 = tracks.positions_m[:, tracks.history_steps]
+    at0 = at0[np.isfinite(at0[:, 0])]
+    window = tracks.positions_m[:, tracks.history_steps:]
+    moving = np.linalg.norm(np.diff(window, axis=1), axis=2) > 0.3 * 0.4  # parked cars are not traffic
+    traffic = window[:, 1:][moving]
+    clear = clearance_map(scene)
+    pts = free_points(scene, 1.0, max_points=300)
+    pts = pts[np.random.default_rng(0).permutation(len(pts))]  # candidates spread over the scene, not row by row
+    best, best_score = None, -1
+    for s in pts[:60]:
+        if len(at0) and np.min(np.linalg.norm(at0 - s, axis=1)) < 2.5:
+            continue
+        d = np.linalg.norm(pts - s, axis=1)
+        for g in pts[(d > 8.0) & (d < 14.0)][:40]:
+            line = s + np.linspace(0, 1, 60)[:, None] * (g - s)
+            px = np.floor(scene.to_pixels(line)).astype(int)
+            if np.min(clear[px[:, 1], px[:, 0]]) < 0.6:
+                continue
+            score = int(np.sum(segment_distance(traffic, s, g) < 2.0)) if len(traffic) else 0
+            if score > best_score:
+                best, best_score = (s, g), score
+    if best is None:
+        raise ValueError(f"busiest_line: no clear start/goal pair found in scene {scene_id!r}")
+    s, g = best
+    heading = float(np.arctan2(g[1] - s[1], g[0] - s[0]))
+    return Scenario(name=f"{scene_id}_default", scene_id=scene_id, start_s=start_s, duration_s=duration_s,
+                    robot_start=(float(s[0]), float(s[1]), heading), goal=(float(g[0]), float(g[1])),
+                    crowd_mode=crowd_mode, controller=controller)
+
+
+def segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points p [N, 2] to the segment a-b."""
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)

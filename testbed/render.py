@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from testbed.control.base import Forecast
-from testbed.scene import Scene
+from testbed.world.scene import Scene
 
 # BGR (OpenCV); frames are converted to RGB on return.
 CLASS_COLOURS_BGR: dict[str, tuple[int, int, int]] = {
@@ -42,6 +42,24 @@ class RenderConfig:
     obstacle_outline: bool = True
     alpha_levels: int = 4
     hud: bool = True
+
+
+@dataclass(frozen=True)
+class FrameState:
+    """What one frame shows. Attributes: time_s; robot_path [t+1, 5] states so far (last = now);
+    agent_xy [A, 2] (NaN: absent), agent_radius_m [A], agent_classes [A], reacting [A]; goal [2];
+    goal_tolerance_m; robot_radius_m; crowd_mode."""
+
+    time_s: float
+    robot_path: np.ndarray
+    agent_xy: np.ndarray
+    agent_radius_m: np.ndarray
+    agent_classes: np.ndarray
+    reacting: np.ndarray
+    goal: np.ndarray
+    goal_tolerance_m: float
+    robot_radius_m: float
+    crowd_mode: str
 
 
 class FrameRenderer:
@@ -77,31 +95,40 @@ class FrameRenderer:
         return max(2, int(round(radius_m / self.scene.meters_per_pixel * self.scale)))
 
     def draw(self, world, forecast: Forecast | None = None) -> np.ndarray:
-        """RGB uint8 [H, W, 3] of the world now (path from ``world.log``, forecast modes faded by probability)."""
+        """RGB uint8 [H, W, 3] of a live world now (path from ``world.recorder``, forecast faded by probability)."""
+        snap = world.agents_now()
+        return self.draw_state(FrameState(world.time_s, np.asarray(world.recorder.robot, float), snap.positions, snap.radii,
+                                          snap.classes, snap.reacting, np.asarray(world.scenario.goal, float),
+                                          world.scenario.goal_tolerance_m, world.scenario.robot.radius_m,
+                                          world.scenario.crowd_mode), forecast)
+
+    def draw_state(self, st: "FrameState", forecast: Forecast | None = None) -> np.ndarray:
+        """RGB uint8 [H, W, 3] of one recorded or live state."""
         img = self.background.copy()
-        sc = world.scenario
         if forecast is not None and len(forecast.valid):
             self._draw_forecast(img, forecast)
-        path = np.asarray(world.log.rows["robot"], float)[:, :2]
+        path = st.robot_path[:, :2]
         if len(path) > 1:
             cv2.polylines(img, [np.round(self.px(path)).astype(np.int32)], False, PATH_BGR, 2, cv2.LINE_AA)
-        g = tuple(np.round(self.px(np.asarray(sc.goal))).astype(int))
-        cv2.drawMarker(img, g, GOAL_BGR, cv2.MARKER_STAR, max(12, 2 * self._r(sc.goal_tolerance_m)), 2, cv2.LINE_AA)
-        cv2.circle(img, g, self._r(sc.goal_tolerance_m), GOAL_BGR, 1, cv2.LINE_AA)
-        snap = world.agents_now()
-        for xy, r, cls, reacting in zip(snap.positions, snap.radii, snap.classes, snap.reacting):
+        g = tuple(np.round(self.px(st.goal)).astype(int))
+        cv2.drawMarker(img, g, GOAL_BGR, cv2.MARKER_STAR, max(12, 2 * self._r(st.goal_tolerance_m)), 2, cv2.LINE_AA)
+        cv2.circle(img, g, self._r(st.goal_tolerance_m), GOAL_BGR, 1, cv2.LINE_AA)
+        for xy, r, cls, reacting in zip(st.agent_xy, st.agent_radius_m, st.agent_classes, st.reacting):
+            if not np.isfinite(xy).all():
+                continue
             c = tuple(np.round(self.px(xy)).astype(int))
             cv2.circle(img, c, self._r(r), CLASS_COLOURS_BGR.get(str(cls), (128, 128, 128)), -1, cv2.LINE_AA)
             cv2.circle(img, c, self._r(r), REACTING_BGR if reacting else (255, 255, 255), 2 if reacting else 1, cv2.LINE_AA)
-        rb = world.robot
-        c = tuple(np.round(self.px(rb.position)).astype(int))
-        rr = self._r(sc.robot.radius_m)
+        rb = st.robot_path[-1]
+        c = tuple(np.round(self.px(rb[:2])).astype(int))
+        rr = self._r(st.robot_radius_m)
         cv2.circle(img, c, max(rr, 4), ROBOT_BGR, -1, cv2.LINE_AA)
         cv2.circle(img, c, max(rr, 4), (255, 255, 255), 1, cv2.LINE_AA)
-        tip = rb.position + sc.robot.radius_m * 1.6 * np.array([np.cos(rb.theta_rad), np.sin(rb.theta_rad)])
+        tip = rb[:2] + st.robot_radius_m * 1.6 * np.array([np.cos(rb[2]), np.sin(rb[2])])
         cv2.line(img, c, tuple(np.round(self.px(tip)).astype(int)), (0, 0, 0), 2, cv2.LINE_AA)
         if self.config.hud:
-            text = f"{self.scene.scene_id}  t={world.time_s:5.1f}s  {sc.crowd_mode}  agents={len(snap)}"
+            n = int(np.isfinite(st.agent_xy[:, 0]).sum()) if len(st.agent_xy) else 0
+            text = f"{self.scene.scene_id}  t={st.time_s:5.1f}s  {st.crowd_mode}  agents={n}"
             if self.scene.image is not None:  # white on a dark outline over photos, dark grey on the plaza
                 cv2.putText(img, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
             cv2.putText(img, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
@@ -127,27 +154,26 @@ class FrameRenderer:
 
 def render_example(scene_id: str = "little_0", out_png: str | Path = "docs/frame.png", out_mp4: str | Path | None = None,
                    data: str | Path | None = None, seconds: float = 8.0) -> tuple[Path, Path | None]:
-    """A PNG frame (and optionally a short MP4) of a robot crossing the scene's crowd, for the README.
+    """A PNG frame (and optionally a short MP4) of a robot crossing the scene's busiest line, for the README.
 
-    The robot runs a plain go-to-goal pursuit and the drawn forecast is an illustrative
-    constant-velocity fan (3 modes: straight 0.6, ±15° 0.2 each), not a forecaster's output.
+    The loop is the episode core's: ``cv-noise`` (K = 3) forecasts the agents every 0.4 s and the
+    ``straight`` controller drives; frames show the forecast the controller saw at each step.
     ``scene_id='synthetic'`` uses the circle-crossing plaza.
     """
-    from testbed.crowd import make_world
-    from testbed.env import default_scenario
+    from forecaster.registry import load_forecaster
+    from testbed.control import load_controller
+    from testbed.placement import busiest_line
+    from testbed.runs.episode import Episode
     from testbed.video import write_mp4
 
-    scenario = default_scenario(scene_id, data, duration_s=max(seconds, 1.0))
-    world = make_world(scenario, data)
-    renderer = FrameRenderer(world.scene)
+    scenario = busiest_line(scene_id, data, duration_s=max(seconds, 1.0))
+    episode = Episode(scenario, load_forecaster("cv-noise", k=3), load_controller("straight"), data)
+    renderer = FrameRenderer(episode.world.scene)
     frames, mid = [], None
-    while not world.done and not world.reached_goal:
-        fc = constant_velocity_fan(world)
-        err = np.arctan2(*(np.asarray(scenario.goal) - world.robot.position)[::-1]) - world.robot.theta_rad
-        err = float(np.arctan2(np.sin(err), np.cos(err)))
-        world.step(0.9 if abs(err) < 0.6 else 0.2, 2.0 * err)
-        frames.append(renderer.draw(world, fc))
-        if world.step_index == world.num_steps // 2:
+    while not episode.done:
+        episode.step()
+        frames.append(renderer.draw(episode.world, episode.forecast_seen))
+        if episode.world.step_index == episode.world.num_steps // 2:
             mid = frames[-1]
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
@@ -156,16 +182,43 @@ def render_example(scene_id: str = "little_0", out_png: str | Path = "docs/frame
     return out_png, mp4
 
 
-def constant_velocity_fan(world, k_angles_deg: tuple[float, ...] = (0.0, 15.0, -15.0),
-                          probs: tuple[float, ...] = (0.6, 0.2, 0.2)) -> Forecast:
-    """An illustrative forecast of the observed agents: constant velocity, rotated by a few angles."""
-    obs = world.control_observation()
-    valid = np.isfinite(obs.agent_positions[:, 0])
-    t = np.arange(13) * 0.4
-    out = np.zeros((len(valid), len(k_angles_deg), 13, 2))
-    for k, a in enumerate(np.deg2rad(k_angles_deg)):
-        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-        v = np.nan_to_num(obs.agent_velocities) @ rot.T
-        out[:, k] = np.nan_to_num(obs.agent_positions)[:, None, :] + t[None, :, None] * v[:, None, :]
-    p = np.tile(np.asarray(probs, float), (len(valid), 1))
-    return Forecast(out, p, obs.agent_radius_m, valid)
+def record_frames(rec, scene: Scene, arrays: dict[str, np.ndarray], config: RenderConfig = RenderConfig()):
+    """Frames of a recorded episode (no re-simulation): agents, robot path, goal, and at each step the
+    forecast the controller could use then (the recorded modes)."""
+    renderer = FrameRenderer(scene, config)
+    robot = rec.robot_array()
+    xy, radii, classes = arrays["agent_xy"], arrays["agent_radius_m"], arrays["agent_classes"]
+    starts = np.concatenate([[0], np.cumsum(arrays["fc_rows"])])
+    mode = rec.meta.get("scenario", {}).get("crowd_mode", "")
+    for t in range(1, len(robot)):
+        fc = None
+        usable = np.flatnonzero(arrays["fc_available_step"] <= t - 1)
+        if usable.size and arrays["fc_traj"].shape[1] > 0:
+            f = usable[-1]
+            a, b = starts[f], starts[f + 1]
+            step0 = xy[int(arrays["fc_step"][f])]
+            col = {int(i): j for j, i in enumerate(arrays["agent_ids"])}
+            cur = np.array([step0[col[int(i)]] if int(i) in col else [np.nan, np.nan] for i in arrays["fc_ids"][a:b]], float)
+            traj = np.concatenate([np.repeat(cur[:, None, None], arrays["fc_traj"].shape[1], 1), arrays["fc_traj"][a:b]], 2)
+            fc = Forecast(traj, arrays["fc_prob"][a:b], np.zeros(b - a), np.ones(b - a, bool))
+        st = FrameState(float(rec.times_s[t]), robot[: t + 1], xy[t], radii, classes, np.zeros(len(radii), bool),
+                        np.asarray(rec.goal, float), rec.goal_tolerance_m, rec.robot_radius_m, mode)
+        yield renderer.draw_state(st, fc)
+
+
+def scene_of_record(rec, data=None) -> Scene:
+    """The static scene an episode ran in (loaded from the SDD root, or the synthetic plaza)."""
+    from testbed.world.scene import SYNTHETIC_SCENE_ID, load_scene, synthetic_scene
+
+    sc = rec.meta.get("scenario", {})
+    if sc.get("scene_id", rec.meta.get("scene_id")) == SYNTHETIC_SCENE_ID:
+        return synthetic_scene(float(sc.get("synthetic", {}).get("plaza_size_m", 14.0)))
+    return load_scene(sc.get("scene_id", rec.meta.get("scene_id")), data)
+
+
+def render_record_video(rec, out_mp4: str | Path, data=None) -> Path:
+    """An MP4 of a recorded episode, from its record and arrays sidecar."""
+    from testbed.runs.record import load_arrays
+    from testbed.video import write_mp4
+
+    return write_mp4(record_frames(rec, scene_of_record(rec, data), load_arrays(rec)), out_mp4, fps=1.0 / rec.dt_s)

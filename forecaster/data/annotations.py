@@ -13,7 +13,7 @@ import numpy as np
 
 from forecaster.data.root import require_file, resolve_data_root
 
-RAW_FPS = 30.0
+from forecaster.constants import RAW_FPS
 LABELS = ("Pedestrian", "Biker", "Skater", "Cart", "Car", "Bus")
 
 

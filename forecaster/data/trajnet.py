@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from forecaster.api import HISTORY_STEPS, HORIZON_STEPS
+from forecaster.constants import HISTORY_STEPS, HORIZON_STEPS
 from forecaster.data.root import DataRootError, require_file, resolve_data_root
 from forecaster.data.scales import load_scales
 

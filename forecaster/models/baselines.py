@@ -13,7 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from forecaster.api import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS, Prediction, SceneContext, register
+from forecaster.api import LoggedFutureForecaster, Prediction, SceneContext, SceneFreeForecaster
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
+from forecaster.digest import source_digest
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 CV_NOISE_PARAMS = WEIGHTS_DIR / "cv_noise.json"
@@ -64,10 +66,11 @@ def extrapolate(history: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     return pos + t * velocity[..., None, :]
 
 
-@register("static", "no motion: every agent stays where it was last seen (K=1)")
-class Static:
+class Static(SceneFreeForecaster):
     name = "static"
-    needs_scene = False
+
+    def checkpoint_id(self) -> str:
+        return source_digest(type(self))
 
     def predict(self, history: np.ndarray, scene: SceneContext | None) -> Prediction:
         h = _check_history(history)
@@ -76,15 +79,16 @@ class Static:
         return Prediction(traj, np.ones((len(h), 1)))
 
 
-@register("cv", "constant velocity fitted over the history (K=1), robust to NaN-padded histories")
-class ConstantVelocity:
+class ConstantVelocity(SceneFreeForecaster):
     name = "cv"
-    needs_scene = False
 
     def __init__(self, fit_steps: int = 4):
         if not 2 <= fit_steps <= HISTORY_STEPS:
             raise ValueError(f"cv: fit_steps must be in [2, {HISTORY_STEPS}], got {fit_steps}")
         self.fit_steps = fit_steps
+
+    def checkpoint_id(self) -> str:
+        return source_digest(type(self), extra=f"fit_steps={self.fit_steps}")
 
     def predict(self, history: np.ndarray, scene: SceneContext | None) -> Prediction:
         h = _check_history(history)
@@ -119,8 +123,7 @@ class CVNoiseParams:
         return asdict(self)
 
 
-@register("cv-noise", "K samples of CV with heading/speed/velocity noise fitted on the validation split")
-class ConstantVelocityNoise:
+class ConstantVelocityNoise(SceneFreeForecaster):
     """Mode 0 is the plain CV extrapolation; modes 1..K-1 are perturbed. Equal probabilities.
 
     The K perturbations are drawn once from ``seed`` and shared by all agents, so a prediction
@@ -128,7 +131,6 @@ class ConstantVelocityNoise:
     """
 
     name = "cv-noise"
-    needs_scene = False
 
     def __init__(self, k: int = 20, seed: int = 0, params: CVNoiseParams | None = None):
         if k < 1:
@@ -143,6 +145,9 @@ class ConstantVelocityNoise:
         self._speed = np.exp(z[:, 1] * self.params.speed_log_std)
         self._additive = z[:, 2:] * self.params.velocity_std_mps
 
+    def checkpoint_id(self) -> str:
+        return source_digest(type(self), CV_NOISE_PARAMS, extra=f"k={self.k} seed={self.seed} {self.params!r}")
+
     def perturbed_velocities(self, velocity: np.ndarray) -> np.ndarray:
         """[N, K, 2] velocities from [N, 2]."""
         c, s = np.cos(self._heading), np.sin(self._heading)
@@ -156,30 +161,23 @@ class ConstantVelocityNoise:
         return Prediction(extrapolate(h, vel), np.full((len(h), self.k), 1.0 / self.k))
 
 
-@register("oracle", "the logged future (evaluation/closed-loop upper bracket; needs set_future)", evaluation_only=True)
-class Oracle:
-    """Returns the logged future given through ``set_future`` (metres); missing steps held at the last known point."""
+class Oracle(LoggedFutureForecaster, SceneFreeForecaster):
+    """Returns the logged future it is handed (metres); missing steps held at the last known point."""
 
     name = "oracle"
-    needs_scene = False
 
-    def __init__(self) -> None:
-        self._future: np.ndarray | None = None
+    def checkpoint_id(self) -> str:
+        return source_digest(type(self))
 
-    def set_future(self, future: np.ndarray) -> None:
-        self._future = np.asarray(future, dtype=float)
-
-    def predict(self, history: np.ndarray, scene: SceneContext | None) -> Prediction:
+    def predict_with_future(self, history: np.ndarray, scene: SceneContext | None, future: np.ndarray) -> Prediction:
         h = _check_history(history)
-        if self._future is None or self._future.shape != (len(h), HORIZON_STEPS, 2):
-            got = None if self._future is None else self._future.shape
-            raise ValueError(f"oracle: set_future([N={len(h)}, {HORIZON_STEPS}, 2]) must be called before predict (got {got})")
-        fut = self._future.copy()
+        fut = np.array(future, dtype=float)
+        if fut.shape != (len(h), HORIZON_STEPS, 2):
+            raise ValueError(f"oracle: future must be [N={len(h)}, {HORIZON_STEPS}, 2] metres, got shape {fut.shape}")
         pos, _ = last_observed(h)
         prev = pos
         for t in range(HORIZON_STEPS):
             bad = ~np.isfinite(fut[:, t]).all(axis=1)
             fut[bad, t] = prev[bad]
             prev = fut[:, t]
-        self._future = None
         return Prediction(fut[:, None], np.ones((len(h), 1)))

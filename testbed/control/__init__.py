@@ -8,12 +8,12 @@ episode runner needs.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any, Callable
 
-from testbed.control.base import ControlObservation, Controller, Forecast
+from testbed.control.base import ControlObservation, Controller, ControllerStats, Forecast, ReportsPlan, ReportsStats
 
-__all__ = ["CONTROLLERS", "ControlObservation", "Controller", "Forecast", "load_controller"]
+__all__ = ["CONTROLLERS", "ControlObservation", "Controller", "ControllerStats", "Forecast", "ReportsPlan", "ReportsStats",
+           "load_controller"]
 
 
 def _mpc(**options: Any) -> Controller:
@@ -35,9 +35,11 @@ def load_controller(name_or_path: str, **options: Any) -> Controller:
     """A new controller: ``mpc``, ``straight`` or ``package.module:ClassName`` (instantiated with ``**options``).
 
     Raises:
-        ValueError: unknown name (the message lists the valid ones), unknown option or an option out of range.
-        ImportError: the module of an import path cannot be imported.
+        ValueError: unknown name (the message lists the valid ones), a module that cannot be imported
+            (naming it), unknown option or an option out of range.
     """
+    from forecaster.registry import import_object
+
     valid = f"valid names: {sorted(CONTROLLERS)} or an import path 'package.module:ClassName'"
     if not isinstance(name_or_path, str) or not name_or_path:
         raise ValueError(f"controller must be a non-empty string, got {name_or_path!r}; {valid}")
@@ -45,19 +47,11 @@ def load_controller(name_or_path: str, **options: Any) -> Controller:
         return CONTROLLERS[name_or_path](**options)
     if ":" not in name_or_path:
         raise ValueError(f"unknown controller {name_or_path!r}; {valid}")
-    module_name, _, attr = name_or_path.partition(":")
-    if not module_name or not attr:
-        raise ValueError(f"controller import path {name_or_path!r} must look like 'package.module:ClassName'")
-    module = importlib.import_module(module_name)
-    try:
-        cls = getattr(module, attr)
-    except AttributeError:
-        raise ValueError(f"controller import path {name_or_path!r}: module {module_name!r} has no attribute {attr!r}") from None
-    controller = cls(**options)
+    controller = import_object(name_or_path, "controller")(**options)
     missing = [m for m in ("reset", "act") if not callable(getattr(controller, m, None))]
     if missing:
         raise ValueError(f"controller {name_or_path!r} does not implement the Controller protocol (missing {missing})")
-    if not hasattr(controller, "name"):
+    if not getattr(controller, "name", None):
         try:
             controller.name = name_or_path
         except AttributeError:

@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 
 if TYPE_CHECKING:
-    from testbed.scenario import Scenario
-    from testbed.scene import Scene
+    from testbed.scenario.spec import Scenario
+    from testbed.world.scene import Scene
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,39 @@ class ControlObservation:
     agent_velocities: np.ndarray
     agent_radius_m: np.ndarray
     agent_ids: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ControllerStats:
+    """What a controller reports about one episode (since its last ``reset``).
+
+    Attributes:
+        steps: ``act`` calls.
+        fallback_steps: steps where its primary method failed and a fallback acted (e.g. MPC braking).
+        solver_failures: solver calls that failed (an MPC step may try two solvers).
+        infeasible_steps: steps whose problem was infeasible (e.g. an agent on top of the robot).
+    """
+
+    steps: int = 0
+    fallback_steps: int = 0
+    solver_failures: int = 0
+    infeasible_steps: int = 0
+
+
+@runtime_checkable
+class ReportsStats(Protocol):
+    """A controller that counts its failures and fallbacks (recorded per episode)."""
+
+    def episode_stats(self) -> ControllerStats: ...
+
+
+@runtime_checkable
+class ReportsPlan(Protocol):
+    """A controller that exposes the states it planned at the last ``act`` (drawn in videos, kept on request)."""
+
+    def planned_states(self) -> np.ndarray | None:
+        """float [N+1, 5] world-frame x, y, θ, v, ω of the last plan, or None."""
+        ...
 
 
 @runtime_checkable

@@ -36,16 +36,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from testbed.control.base import ControlObservation, Forecast
+from testbed.control.base import ControlObservation, Forecast, ControllerStats
 from testbed.control.global_path import CostGrid, GlobalPlanner, ObstacleIndex, ReferencePath, build_cost_grid, obstacle_points
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
 from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots
-from testbed.robot import RobotLimits
+from testbed.scenario.spec import RobotLimits
 
 if TYPE_CHECKING:
-    from testbed.scenario import Scenario
-    from testbed.scene import Scene
+    from testbed.scenario.spec import Scenario
+    from testbed.world.scene import Scene
 
 __all__ = ["MPCController", "MPCOptions"]
 
@@ -150,6 +150,15 @@ class MPCController:
             s[f"solve_ms_{key}"] = float(np.percentile(times, q)) if times.size else None
         s["solve_ms_max"] = float(times.max()) if times.size else None
         return s
+
+    def episode_stats(self) -> ControllerStats:
+        """Counts since the last reset (the ReportsStats protocol)."""
+        st = self._stats
+        return ControllerStats(st["steps"], st["fallbacks"], st["failures"], st["infeasible"])
+
+    def planned_states(self) -> np.ndarray | None:
+        """[N+1, 5] world-frame states of the last successful plan (the ReportsPlan protocol)."""
+        return self.last_plan
 
     # ---------------------------------------------------------------- step
     def act(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from testbed.robot import RobotLimits
+from testbed.scenario.spec import RobotLimits
 
 NX = 5
 WEIGHT_NAMES = (

@@ -7,12 +7,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from testbed.control.base import ControlObservation, Forecast
-from testbed.robot import RobotLimits
+from testbed.control.base import ControlObservation, Forecast, ControllerStats
+from testbed.scenario.spec import RobotLimits
 
 if TYPE_CHECKING:
-    from testbed.scenario import Scenario
-    from testbed.scene import Scene
+    from testbed.scenario.spec import Scenario
+    from testbed.world.scene import Scene
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,10 @@ class StraightController:
         self.limits = scenario.robot
         self.scene = scene
         self.stats = {"steps": 0, "stops": 0}
+
+    def episode_stats(self) -> ControllerStats:
+        """Counts since the last reset (the ReportsStats protocol); it never fails, so no fallbacks."""
+        return ControllerStats(steps=self.stats["steps"])
 
     def act(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
         o, lim = self.options, self.limits

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from forecaster.api import ForecasterError, Prediction, load_forecaster, safe_predict, validate_prediction
+from forecaster.api import ForecasterError, Prediction, safe_predict, validate_prediction
+from forecaster.registry import load_forecaster
 from forecaster.models.baselines import ConstantVelocity, ConstantVelocityNoise, Oracle, fit_velocity
 
 CONTRACT_MODELS = ["static", "cv", "cv-noise"]
@@ -62,14 +63,33 @@ def test_cv_noise_contains_cv_and_is_seeded():
 
 def test_oracle_returns_future_and_requires_it():
     o = Oracle()
-    with pytest.raises(ValueError, match="set_future"):
+    with pytest.raises(ForecasterError, match="predict_with_future"):
         o.predict(straight_history(1), None)
+    with pytest.raises(ForecasterError, match="needs the logged future"):
+        safe_predict(o, straight_history(1), None)
     fut = np.arange(24, dtype=float).reshape(1, 12, 2)
     fut[0, 5:] = np.nan
-    o.set_future(fut)
-    out = o.predict(straight_history(1), None).trajectories[0, 0]
+    out = safe_predict(o, straight_history(1), None, future=fut).trajectories[0, 0]
     np.testing.assert_allclose(out[:5], fut[0, :5])
     np.testing.assert_allclose(out[5:], np.repeat(fut[0, 4:5], 7, axis=0))
+
+
+def test_only_declared_oracles_get_the_future():
+    """A forecaster that merely has a set_future/predict_with_future method is not handed the log."""
+
+    class Sneaky:
+        name = "sneaky"
+        seen = None
+
+        def predict_with_future(self, history, scene, future):
+            Sneaky.seen = future
+            raise AssertionError("must not be called")
+
+        def predict(self, history, scene):
+            return Prediction(np.zeros((len(history), 1, 12, 2)), np.ones((len(history), 1)))
+
+    safe_predict(Sneaky(), straight_history(1), None, future=np.zeros((1, 12, 2)))
+    assert Sneaky.seen is None
 
 
 class _Broken:

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from forecaster.api import SceneContext, load_forecaster, safe_predict
+from forecaster.api import SceneContext, safe_predict
+from forecaster.registry import load_forecaster
 from forecaster.models.p2t.forecaster import DEFAULT_WEIGHTS
 
 torch.set_num_threads(1)

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from testbed.crowd import AgentTracks, CrowdParams, LoggedCrowd, history_steps_for
-from testbed.robot import RobotLimits
-from testbed.scenario import Scenario
-from testbed.scene import Scene, synthetic_scene
-from testbed.world import World
+from testbed.world.crowd import AgentTracks, CrowdParams, LoggedCrowd, history_steps_for
+from testbed.scenario.spec import RobotLimits
+from testbed.scenario.spec import Scenario
+from testbed.world.scene import Scene, synthetic_scene
+from testbed.world.physics import World
 
 # Limits that let a command take effect within one step (contact tests need known speeds).
 SNAPPY = RobotLimits(accel_max_mps2=100.0, alpha_max_radps2=100.0, v_max_mps=3.0, omega_max_radps=3.0)
@@ -67,7 +67,7 @@ def scripted_world():
 
 def mask_scene(walkable: np.ndarray, meters_per_pixel: float = 0.05) -> Scene:
     """A Scene from a walkable mask, obstacles derived as load_scene does."""
-    from testbed.scene import obstacles_from_mask
+    from testbed.world.scene import obstacles_from_mask
 
     polys, mask = obstacles_from_mask(walkable, meters_per_pixel)
     return Scene("masked", meters_per_pixel, mask, polys, None)

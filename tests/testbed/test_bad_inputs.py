@@ -10,9 +10,9 @@ import torch
 from forecaster.api import ForecasterError, safe_predict
 from forecaster.checkpoint import CheckpointMismatchError, check_state_dict
 from testbed import Scenario, SyntheticCrowd
-from testbed.cli import main, run_sweep_files
+from testbed.cli import RunOptions, main, run_sweep_files
 from testbed.control import load_controller
-from testbed.crowd import make_world
+from testbed.world.sources import make_world
 from testbed.models_for_tests import NaNForecaster
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -38,7 +38,7 @@ def test_mpc_options_out_of_range_fail_before_running(tmp_path):
     path = _write(tmp_path, "    return [Scenario(name='a', scene_id='synthetic', agent_source='synthetic', robot_start=(7, 11, 0),\n"
                             "                     goal=(7, 3), controller_options=(('horizon_steps', -3),))]\n")
     with pytest.raises(ValueError, match="horizon_steps"):
-        run_sweep_files([path], ["cv"], out=str(tmp_path / "run"), progress=False, print_table=False)
+        run_sweep_files([path], RunOptions(forecasters=("cv",), out=str(tmp_path / "run"), progress=False, print_table=False))
     assert not (tmp_path / "run" / "episodes.jsonl").exists()
     with pytest.raises(ValueError, match="horizon_steps"):
         load_controller("mpc", horizon_steps=0)

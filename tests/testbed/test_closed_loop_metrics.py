@@ -6,9 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from testbed.metrics import aggregate, bootstrap_ci, episode_metrics, spearman
-from testbed.record import ContactRecord, EpisodeRecord
-from testbed.results import append_record, finished_keys, read_records
+from testbed.runs.metrics import aggregate, bootstrap_ci, episode_metrics, spearman
+from testbed.runs.record import EpisodeRecord
+from testbed.world.contacts import Contact
+from testbed.runs.results import append_record, finished_keys, read_records
 
 
 def straight_record(key="k", speed=1.0, steps=50, dt=0.1, goal=(4.0, 0.0), contacts=(), dist=None):
@@ -38,8 +39,8 @@ def test_straight_run_to_goal():
 
 
 def test_at_fault_contact_fails_success_and_counts_once_per_onset():
-    c = [ContactRecord(1.0, "agent", 3, "Pedestrian", 1.0, 0.0, True, 1.3),
-         ContactRecord(2.0, "agent", 3, "Pedestrian", 0.0, 0.0, False, 2.5)]
+    c = [Contact(1.0, "agent", 3, "Pedestrian", 1.0, 0.0, True, 1.3),
+         Contact(2.0, "agent", 3, "Pedestrian", 0.0, 0.0, False, 2.5)]
     m = episode_metrics(straight_record(contacts=c))
     assert m["agent_collisions"] == 2 and m["at_fault_collisions"] == 1
     assert m["collision"] == 1 and m["at_fault"] == 1 and m["success"] == 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from testbed.control.base import ControlObservation, Forecast
-from testbed.control.cases import plaza_scene
+from testbed.runs.cases import plaza_scene
 from testbed.control.global_path import GlobalPlanner, ObstacleIndex, ReferencePath, build_cost_grid, obstacle_points
 from testbed.control.slots import PARK_OFFSET_M, fill_agent_slots
 
@@ -66,7 +66,7 @@ def test_slots_nearest_first_probable_modes_parked_rest():
 def test_start_walled_off_from_goal_is_not_found():
     """A start inside a closed pocket: a best-effort path exists but ``found`` is False."""
     from testbed.control.global_path import GlobalPlanner, build_cost_grid
-    from testbed.scene import Scene
+    from testbed.world.scene import Scene
 
     mpp = 0.05
     walk = np.ones((200, 200), bool)  # 10 m x 10 m

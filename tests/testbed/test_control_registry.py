@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from testbed.control import Controller, cases, load_controller
+from testbed.control import Controller, load_controller
+from testbed.runs import cases
 from testbed.control.straight import StraightController, StraightOptions
 
 

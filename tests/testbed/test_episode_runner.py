@@ -10,12 +10,12 @@ import pytest
 from forecaster.api import Prediction
 from testbed import Scenario, SyntheticCrowd
 from testbed.control.base import ControlObservation, Forecast
-from testbed.crowd import make_world
-from testbed.episode import EpisodeConfig, run_episode
-from testbed.metrics import episode_metrics
+from testbed.world.sources import make_world
+from testbed.runs.episode import EpisodeConfig, run_episode
+from testbed.runs.metrics import episode_metrics
 from testbed.models_for_tests import CrashingForecaster  # noqa: F401  (import path used by the sweep)
-from testbed.results import read_records
-from testbed.sweep import expand, run_sweep
+from testbed.runs.results import read_records
+from testbed.runs.sweep import expand, run_sweep
 from forecaster.models.baselines import ConstantVelocity
 
 

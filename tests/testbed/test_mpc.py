@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from testbed.control import cases, load_controller
+from testbed.control import load_controller
+from testbed.runs import cases
 from testbed.control.base import ControlObservation, Forecast
 from testbed.control.mpc import MPCController, MPCOptions
 from testbed.control.mpc_problem import get_problem

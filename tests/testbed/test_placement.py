@@ -5,7 +5,7 @@ import pytest
 
 from testbed.control.global_path import GlobalPlanner, build_cost_grid
 from testbed.placement import crossings, dominant_flow
-from testbed.scene import load_scene
+from testbed.world.scene import load_scene
 
 
 def test_dominant_flow_axis():

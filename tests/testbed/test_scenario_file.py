@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from testbed.scenario import Scenario
-from testbed.scenario_file import ScenarioFileError, load_scenarios
+from testbed.scenario.spec import Scenario
+from testbed.scenario.loader import ScenarioFileError, load_scenarios
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from testbed.metrics import episode_metrics
-from testbed.results import read_records
-from testbed.scenario_file import file_hash, load_scenarios
-from testbed.sweep import expand, run_sweep
+from testbed.runs.metrics import episode_metrics
+from testbed.runs.results import read_records
+from testbed.scenario.loader import file_hash, load_scenarios
+from testbed.runs.sweep import expand, run_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
 CIRCLE = ROOT / "scenarios" / "circle_crossing.py"

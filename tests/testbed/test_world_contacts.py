@@ -28,8 +28,8 @@ def test_head_on_onset_and_end_within_one_step(scripted_world, walker, v_robot, 
     t_off = (x_a - x_r + 0.6) / closing
     assert len(onsets) == 1 and onsets[0].kind == "agent" and onsets[0].agent_id == 100
     assert t_on - 1e-9 <= onsets[0].time_s <= t_on + dt + 1e-9
-    assert len(ends) == 1 and t_off - 1e-9 <= ends[0].time_s <= t_off + dt + 1e-9
-    assert ends[0].onset_time_s == onsets[0].time_s
+    assert len(ends) == 1 and t_off - 1e-9 <= ends[0].end_s <= t_off + dt + 1e-9
+    assert ends[0].time_s == onsets[0].time_s and ends[0].end_s is not None
     assert onsets[0].robot_speed_mps == pytest.approx(v_robot)
     assert onsets[0].agent_class == "Pedestrian"
     if v_robot > 0.1:
@@ -88,8 +88,8 @@ def test_agent_leaving_while_touching_ends_the_contact(scripted_world, walker):
     world = scripted_world([walker((5.2, 10.0), (0.0, 0.0), t_on=0.5, t_off=1.0)], robot_start=(5.0, 10.0, 0.0), duration_s=3.0)
     onsets, ends, _ = run(world, 0.0)
     assert [e.time_s for e in onsets] == pytest.approx([0.5])  # appears on top of the robot
-    assert [e.time_s for e in ends] == pytest.approx([1.1])  # absent from the first step after t_off
-    assert ends[0].phase == "end" and not onsets[0].at_fault
+    assert [e.end_s for e in ends] == pytest.approx([1.1])  # absent from the first step after t_off
+    assert not onsets[0].at_fault
 
 
 def test_bodies_follow_the_crowd_exactly(scripted_world, walker):
@@ -128,7 +128,7 @@ def test_obstacle_contact_from_a_mask(scripted_world, make_mask_scene):
 
 
 def test_obstacle_contact_ends_when_backing_out(scripted_world, make_mask_scene):
-    from testbed.robot import RobotLimits
+    from testbed.world.robot import RobotLimits
 
     walkable = np.ones((400, 400), bool)
     walkable[100:300, 200:260] = False

@@ -7,9 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from testbed.crowd import CrowdParams, make_world, simulate_only
-from testbed.env import circle_crossing_scenario
-from testbed.synthetic import SocialForceParams, interaction
+from testbed.bench import simulate_only
+from testbed.runs.episode import Episode
+from testbed.world.crowd import CrowdParams
+from testbed.world.sources import make_world
+from testbed.placement import circle_crossing
+from testbed.world.social_force import SocialForceParams, interaction
 
 
 def drive(world, v: float = 1.0, omega: float = 0.0) -> np.ndarray:
@@ -80,7 +83,7 @@ def test_reactive_agents_keep_more_distance_than_replayed(scripted_world, walker
     # The robot drives straight at 1 m/s through pedestrians walking head-on, and past a standing one.
     ws = [walker((14.0, 10.0), (-1.2, 0.0)), walker((16.0, 10.3), (-1.2, 0.0)), walker((18.0, 9.8), (-1.1, 0.0)),
           walker((12.0, 9.6), (-1.0, 0.05))]
-    from testbed.robot import RobotLimits
+    from testbed.world.robot import RobotLimits
 
     kw = dict(robot_start=(2.0, 10.0, 0.0), goal=(18.0, 10.0), duration_s=14.0, robot=RobotLimits())
     replay = drive(scripted_world(ws, mode="replay", **kw))
@@ -121,7 +124,7 @@ def test_interaction_is_vectorised_and_repulsive():
 
 
 def test_synthetic_circle_crossing_is_seeded_and_deterministic():
-    sc = circle_crossing_scenario(duration_s=6.0, crowd_mode="reactive", seed=4)
+    sc = circle_crossing(duration_s=6.0, crowd_mode="reactive", seed=4)
     runs = []
     for _ in range(2):
         w = make_world(sc)
@@ -130,7 +133,7 @@ def test_synthetic_circle_crossing_is_seeded_and_deterministic():
         centre = np.array([7.0, 7.0])
         assert np.allclose(np.linalg.norm(start - centre, axis=1), 4.0, atol=0.75)  # on the circle (+- jitter)
         drive(w, 0.8, 0.1)
-        runs.append(json.dumps(w.log.to_dict(), allow_nan=False))
+        runs.append(json.dumps(record_json(w), allow_nan=False))
         assert np.isnan(w.logged_future(w.agents_now().ids)).all()  # social-force futures are unknown
     assert runs[0] == runs[1]
     other = make_world(sc.with_(seed=5))
@@ -138,7 +141,7 @@ def test_synthetic_circle_crossing_is_seeded_and_deterministic():
 
 
 def test_synthetic_agents_cross_the_plaza():
-    w = make_world(circle_crossing_scenario(duration_s=25.0))
+    w = make_world(circle_crossing(crowd_mode="replay", duration_s=25.0))
     start = w.agents_now().positions.copy()
     far = np.zeros(len(start), bool)
     while not w.done:
@@ -148,34 +151,41 @@ def test_synthetic_agents_cross_the_plaza():
 
 
 def test_square_crossing_and_overfull_circle():
-    from testbed.scenario import SyntheticCrowd
+    from testbed.scenario.spec import SyntheticCrowd
 
-    sq = circle_crossing_scenario().with_(synthetic=SyntheticCrowd(layout="square", num_agents=8))
+    sq = circle_crossing(crowd_mode="replay").with_(synthetic=SyntheticCrowd(layout="square", num_agents=8))
     assert len(make_world(sq).agents_now()) == 8
     with pytest.raises(ValueError, match="cannot place agent"):
-        make_world(circle_crossing_scenario().with_(synthetic=SyntheticCrowd(num_agents=200)))
+        make_world(circle_crossing(crowd_mode="replay").with_(synthetic=SyntheticCrowd(num_agents=200)))
 
 
-def test_log_is_json_and_round_trips(scripted_world, walker):
-    from testbed.world import WorldLog
+def record_json(world) -> dict:
+    """The world's recorder as the JSON line of an EpisodeRecord."""
+    return Episode(world.scenario, None, None, world=world).record("k").to_json()
+
+
+def test_record_is_json_and_round_trips(scripted_world, walker):
+    from testbed.runs.record import EpisodeRecord
 
     world = scripted_world([walker((8.0, 10.0), (-0.5, 0.0))], robot_start=(5.0, 10.0, 0.0), duration_s=4.0)
     drive(world, 0.5)
-    d = json.loads(json.dumps(world.log.to_dict(), allow_nan=False))
+    d = json.loads(json.dumps(record_json(world), allow_nan=False))
     n = world.num_steps
     assert len(d["times_s"]) == n + 1 and len(d["robot"]) == n + 1 and len(d["commands"]) == n
-    assert [c["phase"] for c in d["contacts"]] == ["onset", "end"]
-    back = WorldLog.from_dict(d)
-    assert back["min_dist_agents_m"].shape == (n + 1,) and back["robot"].shape == (n + 1, 5)
+    assert len(d["contacts"]) == 1 and d["contacts"][0]["end_s"] > d["contacts"][0]["time_s"]
+    back = EpisodeRecord.from_json(d)
+    assert len(back.min_dist_agents_m) == n + 1 and back.robot_array().shape == (n + 1, 5)
     assert world.clipped_count == sum(d["clipped"])
+    arr = world.recorder.arrays()
+    assert arr["agent_xy"].shape == (n + 1, 1, 2) and arr["agent_xy"].dtype == np.float32
+    np.testing.assert_allclose(arr["agent_xy"][0, 0], [8.0, 10.0], atol=1e-6)
 
 
-@pytest.mark.sdd
 def test_replayed_agents_match_the_raw_annotations(sdd_root):
     from forecaster.data.annotations import load_annotations
-    from testbed.env import default_scenario
+    from testbed.placement import busiest_line
 
-    sc = default_scenario("quad_1", sdd_root, duration_s=12.0, start_s=2.0)
+    sc = busiest_line("quad_1", sdd_root, duration_s=12.0, start_s=2.0)
     world = make_world(sc, sdd_root)
     ann = load_annotations("quad_1", sdd_root)
     mpp = world.scene.meters_per_pixel
@@ -203,22 +213,22 @@ def test_sim_only_speed(sdd_root):
 
 @pytest.mark.sdd
 def test_sdd_reactive_run_is_deterministic(sdd_root):
-    from testbed.env import default_scenario
+    from testbed.placement import busiest_line
 
-    sc = default_scenario("little_0", sdd_root, duration_s=10.0, crowd_mode="reactive")
+    sc = busiest_line("little_0", sdd_root, duration_s=10.0, crowd_mode="reactive")
     logs = []
     for _ in range(2):
         w = make_world(sc, sdd_root, CrowdParams())
         drive(w, 1.0, 0.05)
-        logs.append(json.dumps(w.log.to_dict(), allow_nan=False))
+        logs.append(json.dumps(record_json(w), allow_nan=False))
     assert logs[0] == logs[1]
 
 
 @pytest.mark.sdd
 def test_trajnet_agent_source(sdd_root):
-    from testbed.env import default_scenario
+    from testbed.placement import busiest_line
 
-    sc = default_scenario("little_0", sdd_root, duration_s=8.0).with_(agent_source="trajnet")
+    sc = busiest_line("little_0", sdd_root, duration_s=8.0).with_(agent_source="trajnet")
     world = make_world(sc, sdd_root)
     seen = set()
     while not world.done:

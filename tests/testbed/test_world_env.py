@@ -12,7 +12,8 @@ from gymnasium.utils.env_checker import check_env
 
 import testbed.env  # noqa: F401 - registers the ids
 from testbed.control.base import Forecast
-from testbed.env import RewardConfig, SDDCrowdNavEnv, circle_crossing_scenario
+from testbed.env import RewardConfig, SDDCrowdNavEnv
+from testbed.placement import circle_crossing
 from testbed.video import write_mp4
 
 
@@ -46,9 +47,9 @@ def test_check_env_sdd(sdd_root):
 
 
 def test_reward_progress_goal_and_truncation():
-    from testbed.scenario import SyntheticCrowd
+    from testbed.scenario.spec import SyntheticCrowd
 
-    sc = circle_crossing_scenario(duration_s=3.0).with_(synthetic=SyntheticCrowd(num_agents=0), goal=(7.0, 5.0))
+    sc = circle_crossing(crowd_mode="replay", duration_s=3.0).with_(synthetic=SyntheticCrowd(num_agents=0), goal=(7.0, 9.0))
     env = SDDCrowdNavEnv(sc, reward=RewardConfig())
     env.reset(seed=0)
     total, terminated, truncated, steps = 0.0, False, False, 0
@@ -57,7 +58,7 @@ def test_reward_progress_goal_and_truncation():
         total += r
         steps += 1
     assert terminated and not truncated and info["reached_goal"]
-    assert total == pytest.approx(2.0 - info["goal_distance_m"] + 1.0, abs=1e-6)  # progress + goal bonus
+    assert total == pytest.approx(2.5 - info["goal_distance_m"] + 1.0, abs=1e-6)  # progress + goal bonus
     env.reset()
     for _ in range(30):
         _, r, terminated, truncated, _ = env.step(np.array([0.0, 0.0], np.float32))
@@ -65,7 +66,7 @@ def test_reward_progress_goal_and_truncation():
 
 
 def test_collision_penalty_and_end_on_collision():
-    sc = circle_crossing_scenario(duration_s=10.0)
+    sc = circle_crossing(crowd_mode="replay", duration_s=10.0)
     env = SDDCrowdNavEnv(sc.with_(end_on_collision=True))
     env.reset(seed=0)
     done, info, r = False, {}, 0.0

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from testbed.crowd import make_world
-from testbed.env import circle_crossing_scenario
-from testbed.robot import RobotLimits
-from testbed.scenario import Scenario
+from testbed.world.sources import make_world
+from testbed.placement import circle_crossing
+from testbed.scenario.spec import RobotLimits
+from testbed.scenario.spec import Scenario
 
 
 def test_robot_start_inside_an_obstacle(scripted_world, make_mask_scene):
@@ -38,9 +38,9 @@ def test_goal_off_the_walkable_area(scripted_world, make_mask_scene):
 
 def test_synthetic_scene_and_source_must_match():
     with pytest.raises(ValueError, match=r"agent_source 'synthetic' needs scene_id 'synthetic', got 'little_0'"):
-        make_world(circle_crossing_scenario().with_(scene_id="little_0"))
+        make_world(circle_crossing(crowd_mode="replay").with_(scene_id="little_0"))
     with pytest.raises(ValueError, match=r"robot_start \(-1\.0, 3\.0, 0\.0\) is inside an obstacle or off the walkable area"):
-        make_world(circle_crossing_scenario().with_(robot_start=(-1.0, 3.0, 0.0)))
+        make_world(circle_crossing(crowd_mode="replay").with_(robot_start=(-1.0, 3.0, 0.0)))
 
 
 def test_stepping_past_the_time_limit(scripted_world):
@@ -65,9 +65,9 @@ def test_unknown_scene_id(sdd_root):
 
 @pytest.mark.sdd
 def test_time_window_outside_the_video(sdd_root):
-    from testbed.env import default_scenario
+    from testbed.placement import busiest_line
 
-    sc = default_scenario("quad_0", sdd_root, duration_s=5.0)
+    sc = busiest_line("quad_0", sdd_root, duration_s=5.0)
     with pytest.raises(ValueError, match=r"Scenario 'quad_0_default': start_s \+ duration_s = 15\.0 \+ 5\.0 = 20\.00 s is beyond "
                                          r"the last annotated frame of quad_0 \(\d+\.\d\d s\); expected start_s \+ duration_s <= "):
         make_world(sc.with_(start_s=15.0), sdd_root)
@@ -75,10 +75,10 @@ def test_time_window_outside_the_video(sdd_root):
 
 @pytest.mark.sdd
 def test_sdd_start_and_goal_checked_against_the_scene(sdd_root):
-    from testbed.env import default_scenario
-    from testbed.scene import load_scene
+    from testbed.placement import busiest_line
+    from testbed.world.scene import load_scene
 
-    sc = default_scenario("little_0", sdd_root, duration_s=5.0)
+    sc = busiest_line("little_0", sdd_root, duration_s=5.0)
     scene = load_scene("little_0", sdd_root)
     rows, cols = np.nonzero(~scene.walkable)
     blocked = ((cols[len(cols) // 2] + 0.5) * scene.meters_per_pixel, (rows[len(rows) // 2] + 0.5) * scene.meters_per_pixel)
@@ -90,9 +90,9 @@ def test_sdd_start_and_goal_checked_against_the_scene(sdd_root):
 
 @pytest.mark.sdd
 def test_time_window_before_the_annotations(sdd_root):
-    from testbed.env import default_scenario
+    from testbed.placement import busiest_line
 
-    sc = default_scenario("nexus_5", sdd_root, duration_s=5.0)
+    sc = busiest_line("nexus_5", sdd_root, duration_s=5.0)
     assert sc.start_s == pytest.approx(16.7, abs=0.05)  # nexus_5 is annotated from 16.7 s
     with pytest.raises(ValueError, match=r"Scenario 'nexus_5_default': start_s = 0\.0 s is before the first annotated frame "
                                          r"of nexus_5 \(16\.\d\d s\); expected 16\.\d\d <= start_s"):

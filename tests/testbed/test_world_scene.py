@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from testbed.scene import MIN_OBSTACLE_AREA_M2, free_points, load_scene, obstacles_from_mask, synthetic_scene
+from testbed.world.scene import MIN_OBSTACLE_AREA_M2, free_points, load_scene, obstacles_from_mask, synthetic_scene
 
 
 def _inside(poly: np.ndarray, xy) -> bool:
@@ -58,7 +58,7 @@ def test_free_points_keep_clearance():
     walkable = np.ones((200, 200), bool)
     walkable[:, 100:] = False
     polys, mask = obstacles_from_mask(walkable, 0.05)
-    from testbed.scene import Scene
+    from testbed.world.scene import Scene
 
     pts = free_points(Scene("half", 0.05, mask, polys), 1.0)
     assert len(pts) and np.all(pts[:, 0] <= 5.0 - 1.0 + 0.05) and np.all(pts[:, 0] >= 1.0 - 0.05)

@@ -16,10 +16,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
-from testbed.episode import EpisodeConfig, episode_key, record_base, run_episode, scenario_digest, scenario_meta
-from testbed.record import EpisodeRecord
-from testbed.results import append_record, finished_keys
-from testbed.scenario import Scenario
+from testbed import plugins
+from testbed.runs.episode import EpisodeConfig, episode_key, record_base, run_episode, scenario_digest, scenario_meta
+from testbed.runs.record import EpisodeRecord
+from testbed.runs.results import append_record, finished_keys
+from testbed.scenario.spec import Scenario
 
 
 @dataclass(frozen=True)
@@ -46,37 +47,16 @@ def expand(scenario_file: str, scenario_hash: str, scenarios: Iterable[Scenario]
     return tasks
 
 
-_WORKER_CACHE: dict = {}
-
-
-def _init_worker() -> None:
-    """One episode per core: keep torch/BLAS in each worker process to one thread."""
+def bound_threads(n: int = 1) -> None:
+    """One episode per core: keep torch/BLAS/OpenMP in this worker process to ``n`` threads, so two workers
+    on two cores do not thrash (the environment variables are read when torch/BLAS first load)."""
     import os
 
-    import sys
-
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = "1"  # read by torch when a forecaster first imports it
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(n)
     if "torch" in sys.modules:  # already imported (e.g. a reused Ray worker): set it directly
-        sys.modules["torch"].set_num_threads(1)
+        sys.modules["torch"].set_num_threads(n)
 
-
-def cached_forecaster(name: str):
-    """The forecaster ``name`` (K=20), loaded once per process and shared by validation, episodes and reports."""
-    from forecaster.evaluate import build_forecaster
-
-    if ("f", name) not in _WORKER_CACHE:
-        _WORKER_CACHE[("f", name)] = build_forecaster(name, k=20)
-    return _WORKER_CACHE[("f", name)]
-
-
-def _controller(name: str, options: tuple):
-    from testbed.control import load_controller
-
-    key = ("c", name, options)
-    if key not in _WORKER_CACHE:
-        _WORKER_CACHE[key] = load_controller(name, **dict(options))
-    return _WORKER_CACHE[key]
 
 
 def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
@@ -86,15 +66,15 @@ def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
     meta = {"loopcast_version": __version__, "scenario_file": task.scenario_file, "scenario_hash": task.scenario_hash,
             "forecaster": task.forecaster, "controller": task.controller, "seed": task.scenario.seed,
             "scene_id": task.scenario.scene_id, "scenario": scenario_meta(task.scenario),
-            "scenario_digest": scenario_digest(task.scenario)}
+            "scenario_digest": scenario_digest(task.scenario, task.config), "latency": task.config.latency}
     base = record_base(task.scenario, task.key, meta)
     try:
-        fc = cached_forecaster(task.forecaster)
-        meta["forecaster_checkpoint"] = getattr(fc, "checkpoint_hash", None)
+        fc = plugins.forecaster(task.forecaster)
+        meta["forecaster_checkpoint"] = plugins.forecaster_checkpoint(task.forecaster)
     except Exception as exc:  # noqa: BLE001 - a bad forecaster fails its episodes, the sweep goes on
         return EpisodeRecord(status="failed", reason=f"forecaster {task.forecaster!r} failed to load: {exc}", **base)
     try:
-        ctrl = _controller(task.controller, task.scenario.controller_options)
+        ctrl = plugins.controller(task.controller, task.scenario.controller_options)
     except Exception as exc:  # noqa: BLE001
         return EpisodeRecord(status="failed", reason=f"controller {task.controller!r} failed to load: {exc}", **base)
     return run_episode(task.scenario, fc, ctrl, task.key, data, task.config, meta)
@@ -106,16 +86,16 @@ ENGINES = ("local", "ray")
 def validate_tasks(tasks: list[EpisodeTask], data: str | None = None) -> None:
     """Fail before anything runs: every forecaster and controller must load (names, options) and every
     scenario must build its world (scene id, start/goal on free ground, time window inside the video)."""
-    from testbed.crowd import make_world
+    from testbed.world.sources import make_world
 
     for name in sorted({t.forecaster for t in tasks}):
         try:
-            cached_forecaster(name)
+            plugins.forecaster(name)
         except Exception as exc:  # noqa: BLE001 - re-raised as one clear error
             raise ValueError(f"forecaster {name!r} cannot be loaded: {exc}") from exc
     for name, opts in sorted({(t.controller, t.scenario.controller_options) for t in tasks}, key=repr):
         try:
-            _controller(name, opts)
+            plugins.controller(name, opts)
         except Exception as exc:  # noqa: BLE001
             raise ValueError(f"controller {name!r} with options {dict(opts)} cannot be built: {exc}") from exc
     seen = set()
@@ -151,7 +131,7 @@ def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, d
         seen.add(t.key)
     run_dir = Path(run_dir)
     done = finished_keys(run_dir, retry_failed)
-    todo = [t for t in tasks if t.key not in done or done[t.key] not in (None, scenario_digest(t.scenario))]
+    todo = [t for t in tasks if t.key not in done or done[t.key] not in (None, scenario_digest(t.scenario, t.config))]
     bar = _progress(len(tasks), len(tasks) - len(todo), progress)
     try:
         if engine == "ray":
@@ -161,7 +141,7 @@ def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, d
                 append_record(run_dir, run_task(t, data))
                 bar.update(1)
         else:
-            with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker) as pool:
+            with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=bound_threads) as pool:
                 futures = {pool.submit(run_task, t, data): t for t in todo}
                 for fut in cf.as_completed(futures):
                     t = futures[fut]
@@ -177,7 +157,7 @@ def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, d
 
 
 def _ray_task(task: EpisodeTask, data) -> EpisodeRecord:
-    _init_worker()
+    bound_threads()
     return run_task(task, data)
 
 

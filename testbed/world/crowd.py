@@ -1,4 +1,4 @@
-"""The crowd of an episode and ``make_world``: SDD agents replayed from their log, or reactive near the robot.
+"""The crowd of an episode: SDD agents replayed from their log, or reactive near the robot.
 
 Every agent of the video's raw annotations (pedestrians, bikers, skaters, carts, cars, buses)
 becomes a disc with a class-dependent radius, linearly interpolated from 30 fps onto the
@@ -7,38 +7,30 @@ simulation step; it appears and leaves as its track starts and ends.
 * ``replay``: agents follow the log exactly; they cannot yield.
 * ``reactive``: an agent follows its log until the robot's social force on it exceeds
   ``engage_accel_mps2`` (the robot is near, or approaching fast); then a social-force term
-  (testbed.synthetic, Moussaïd et al. 2009) steers it: repulsion from the robot and the other
+  (testbed.world.social_force, Moussaïd et al. 2009) steers it: repulsion from the robot and the other
   agents, and a desired velocity = the log's velocity plus a pull back to where the log is now
   (time constant ``return_time_s``). Once the robot's force has dropped below
   ``release_accel_mps2`` and the agent is within ``rejoin_tolerance_m`` of its log, it snaps
   back onto the log. Reacting agents do not step onto non-walkable ground (they stop).
 
-The World itself (pymunk, contacts, log) is testbed.world; this module re-exports it.
+The World itself (pymunk, contacts) is testbed.world.physics; agent sources (testbed.world.sources) build crowds.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
-from functools import lru_cache
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from forecaster.data.annotations import RAW_FPS, RawAnnotations, load_annotations, resample
-from testbed.scenario import Scenario
-from testbed.scene import SYNTHETIC_SCENE_ID, Scene, load_scene, synthetic_scene
-from testbed.synthetic import SocialForceCrowd, SocialForceParams, interaction, social_force_step
+from forecaster.constants import RAW_FPS
+from forecaster.data.annotations import RawAnnotations, resample
+from testbed.world.scene import Scene
+from testbed.world.social_force import SocialForceParams, interaction, social_force_step
 
-if TYPE_CHECKING:
-    from testbed.world import World
+__all__ = ["AgentSnapshot", "AgentTracks", "Crowd", "CrowdParams", "LoggedCrowd", "history_steps_for", "tracks_from_annotations"]
 
-_WORLD_EXPORTS = ("ContactEvent", "StepResult", "World", "WorldLog")
-
-__all__ = ["AgentSnapshot", "AgentTracks", "ContactEvent", "CrowdParams", "LoggedCrowd", "StepResult", "World",
-           "WorldLog", "make_world", "simulate_only", "tracks_from_annotations"]
 
 class Crowd(Protocol):
     """What the world needs from an agent source (logged SDD crowd or synthetic social-force crowd).
@@ -267,141 +259,3 @@ class LoggedCrowd:
         self.reacting[e[rejoin]] = False
         nxt[e] = new_p
         return nxt
-
-
-@lru_cache(maxsize=32)
-def _annotations(scene_id: str, root: Path) -> RawAnnotations:
-    return load_annotations(scene_id, root)
-
-
-@lru_cache(maxsize=4)
-def _trajnet_annotations(scene_id: str, root: Path) -> RawAnnotations:
-    """TrajNet windows of one scene (both splits) as annotation-like tracks (metaId = track id, all pedestrians)."""
-    from forecaster.data.trajnet import load_split
-
-    parts = [s.select(s.scene_id == scene_id) for s in (load_split("test", root), load_split("train-full", root))]
-    parts = [s for s in parts if len(s)]
-    if not parts:
-        raise ValueError(f"no TrajNet trajectories of scene {scene_id!r} in {root}/trajnet")
-    tid = np.concatenate([np.repeat(s.meta_id, s.frames.shape[1]) for s in parts])
-    frame = np.concatenate([s.frames.ravel() for s in parts])
-    xy = np.concatenate([s.xy_px.reshape(-1, 2) for s in parts])
-    order = np.lexsort((frame, tid))
-    n = len(tid)
-    return RawAnnotations(tid[order], frame[order], xy[order], np.zeros(n, bool), np.zeros(n, bool),
-                          np.array(["Pedestrian"] * n), f"{root}/trajnet ({scene_id})")
-
-
-def make_world(scenario: Scenario, data: str | Path | None = None, params: CrowdParams = CrowdParams()) -> "World":
-    """Validate the scenario against its data and build the World (scene and annotations are cached).
-
-    Raises ValueError (naming the scenario, field, value and what was expected) for an unknown
-    scene, a time window outside the annotated part of the video (some videos, e.g. nexus_5, are
-    annotated only from 16.7 s), a robot start inside an obstacle or an agent, or a goal off the
-    walkable area; DataRootError when the SDD root is missing.
-    """
-    from testbed.world import World
-
-    k0 = history_steps_for(scenario.dt_s, params)
-    if scenario.agent_source == "synthetic":
-        if scenario.scene_id != SYNTHETIC_SCENE_ID:
-            raise ValueError(f"Scenario {scenario.name!r}: agent_source 'synthetic' needs scene_id {SYNTHETIC_SCENE_ID!r}, "
-                             f"got {scenario.scene_id!r}")
-        cfg = scenario.synthetic
-        scene = synthetic_scene(cfg.plaza_size_m)
-        crowd = SocialForceCrowd(cfg, scenario.crowd_mode, scenario.dt_s, scenario.seed, np.array(scenario.robot_start[:2]),
-                                 np.array(scenario.goal), scenario.robot.radius_m, params.radius_of(["Pedestrian"])[0],
-                                 params.social, k0, engage_accel_mps2=params.engage_accel_mps2)
-        return World(scenario, scene, crowd)
-    from forecaster.data.annotations import annotated_scenes
-    from forecaster.data.root import resolve_data_root
-
-    root = resolve_data_root(data)
-    if scenario.scene_id == SYNTHETIC_SCENE_ID:
-        raise ValueError(f"Scenario {scenario.name!r}: scene_id 'synthetic' has no logged agents; expected "
-                         f"agent_source='synthetic', got {scenario.agent_source!r}")
-    if scenario.agent_source == "annotations":
-        known = annotated_scenes(root)
-        if scenario.scene_id not in known:
-            raise ValueError(f"Scenario {scenario.name!r}: scene_id {scenario.scene_id!r} has no raw annotations under "
-                             f"{root}/annotations; expected one of: {', '.join(known + [SYNTHETIC_SCENE_ID])}")
-        ann = _annotations(scenario.scene_id, root)
-    else:
-        ann = _trajnet_annotations(scenario.scene_id, root)
-    first_s, last_s = float(ann.frame.min()) / RAW_FPS, float(ann.frame.max()) / RAW_FPS
-    end_s = scenario.start_s + scenario.duration_s
-    if scenario.start_s < first_s - 1e-9:
-        raise ValueError(f"Scenario {scenario.name!r}: start_s = {scenario.start_s} s is before the first annotated frame of "
-                         f"{scenario.scene_id} ({first_s:.2f} s); expected {first_s:.2f} <= start_s")
-    if end_s > last_s + 1e-9:
-        raise ValueError(f"Scenario {scenario.name!r}: start_s + duration_s = {scenario.start_s} + {scenario.duration_s} = "
-                         f"{end_s:.2f} s is beyond the last annotated frame of {scenario.scene_id} ({last_s:.2f} s); "
-                         f"expected start_s + duration_s <= {last_s:.2f}")
-    scene = load_scene(scenario.scene_id, root)
-    tracks = tracks_from_annotations(ann, scene.meters_per_pixel, scenario.start_s, scenario.duration_s, scenario.dt_s, params)
-    return World(scenario, scene, LoggedCrowd(tracks, scenario.crowd_mode, params, scene))
-
-
-def standing_point(scene: Scene, tracks: AgentTracks, clearance_m: float = 1.0) -> tuple[float, float]:
-    """A walkable point at least ``clearance_m`` from obstacles and 1 m clear of every agent at the start."""
-    from testbed.scene import free_points
-
-    pts = free_points(scene, clearance_m)
-    at0 = tracks.positions_m[:, tracks.history_steps]
-    at0 = at0[np.isfinite(at0[:, 0])]
-    if len(at0):
-        gap = np.linalg.norm(pts[:, None] - at0[None], axis=2).min(axis=1)
-        pts = pts[gap > 1.0 + tracks.radius_m.max(initial=0.3)]
-    if len(pts) == 0:
-        raise ValueError(f"scene {scene.scene_id!r}: no walkable point {clearance_m} m clear of obstacles and agents")
-    return float(pts[0, 0]), float(pts[0, 1])
-
-
-def simulate_only(scene_id: str, start_s: float = 0.0, duration_s: float | None = None, data: str | Path | None = None,
-                  crowd_mode: str = "replay", dt_s: float = 0.1) -> dict:
-    """Simulation speed with every logged agent and no controller (robot standing still on walkable ground).
-
-    ``start_s`` before the first annotated frame starts there instead; ``duration_s`` None runs
-    to the end of the annotations. Returns steps, wall time (loading excluded), steps/s, the
-    real-time factor and the wall time a 60 s episode would take.
-    """
-    from forecaster.data.root import resolve_data_root
-
-    root = resolve_data_root(data)
-    t_load = time.perf_counter()
-    ann = _annotations(scene_id, root) if scene_id != SYNTHETIC_SCENE_ID else None
-    if ann is None:
-        raise ValueError(f"simulate_only needs an SDD scene with annotations, got {scene_id!r}")
-    start_s = max(float(start_s), float(ann.frame.min()) / RAW_FPS)
-    last_s = float(ann.frame.max()) / RAW_FPS
-    duration = (last_s - start_s) if duration_s is None else duration_s
-    scene = load_scene(scene_id, root)
-    params = CrowdParams()
-    tracks = tracks_from_annotations(ann, scene.meters_per_pixel, start_s, duration, dt_s, params)
-    xy = standing_point(scene, tracks)
-    sc = Scenario(name=f"sim_only_{scene_id}", scene_id=scene_id, start_s=start_s, duration_s=duration,
-                  robot_start=(xy[0], xy[1], 0.0), goal=xy, crowd_mode=crowd_mode, dt_s=dt_s)
-    world = make_world(sc, root, params)
-    setup_s = time.perf_counter() - t_load
-    counts = []
-    t0 = time.perf_counter()
-    while not world.done:
-        world.step(0.0, 0.0)
-        counts.append(int(world.crowd.present.sum()))
-    wall = time.perf_counter() - t0
-    steps = world.step_index
-    return {"scene_id": scene_id, "start_s": start_s, "duration_s": round(duration, 3), "dt_s": dt_s, "crowd_mode": crowd_mode,
-            "steps": steps, "wall_s": wall, "setup_s": setup_s, "steps_per_s": steps / wall if wall > 0 else math.inf,
-            "realtime_factor": steps * dt_s / wall if wall > 0 else math.inf,
-            "wall_s_per_60s_episode": wall / max(steps, 1) * (60.0 / dt_s),
-            "agents_mean": float(np.mean(counts)) if counts else 0.0, "agents_max": max(counts, default=0),
-            "contacts": sum(1 for c in world.log.contacts if c["phase"] == "onset")}
-
-
-def __getattr__(name: str) -> Any:
-    """Re-export the World API (testbed.world imports this module, so it is loaded lazily)."""
-    if name in _WORLD_EXPORTS:
-        import testbed.world
-
-        return getattr(testbed.world, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

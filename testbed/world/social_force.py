@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from testbed.scenario import SyntheticCrowd
+from testbed.scenario.spec import SyntheticCrowd
 
 
 @dataclass(frozen=True)

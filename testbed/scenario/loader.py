@@ -10,7 +10,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from testbed.scenario import Scenario
+from testbed.scenario.spec import Scenario
 
 
 class ScenarioFileError(ValueError):

@@ -17,56 +17,23 @@ through a wall. All obstacles together are one contact partner (``agent_id`` −
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pymunk
 
 from testbed.control.base import ControlObservation
-from testbed.crowd import AgentSnapshot, Crowd
-from testbed.robot import RobotState, clip_command, step_unicycle
-from testbed.scenario import Scenario
-from testbed.scene import Scene
+from testbed.world.contacts import AT_FAULT_SPEED_MPS, Contact
+from testbed.world.crowd import AgentSnapshot, Crowd
+from testbed.world.recorder import Recorder, RecorderConfig
+from testbed.world.robot import RobotState, clip_command, step_unicycle
+from testbed.scenario.spec import Scenario
+from testbed.world.scene import Scene
 
 ROBOT_TYPE, AGENT_TYPE, OBSTACLE_TYPE = 1, 2, 3  # pymunk collision types
 CAT_ROBOT, CAT_AGENT, CAT_OBSTACLE = 0b001, 0b010, 0b100  # shape-filter categories
-AT_FAULT_SPEED_MPS = 0.1  # DESIGN.md: at-fault needs the robot faster than this, moving towards the partner
 OBSTACLE_KEY = ("obstacle", -1)
-
-
-@dataclass(frozen=True)
-class ContactEvent:
-    """A contact onset or end.
-
-    Attributes:
-        time_s: episode time of the step end at which it was detected.
-        kind: ``agent`` or ``obstacle``.
-        agent_id: the agent's track id, −1 for obstacles.
-        agent_class: the agent's class (``Pedestrian``, ``Biker``, ...) or ``obstacle``.
-        robot_speed_mps: |v| of the robot over the step.
-        relative_bearing_rad: direction of the partner (agent centre / nearest obstacle point) in the
-            robot frame, in (−π, π], 0 = straight ahead.
-        at_fault: robot faster than 0.1 m/s with a velocity component towards the partner at onset
-            (an end event repeats its onset's flag).
-        phase: ``onset`` or ``end``.
-        obstacle_index: index into ``scene.obstacles`` of the polygon touched (−1 for agents or unknown).
-        onset_time_s: time of the onset (equal to ``time_s`` for onsets).
-    """
-
-    time_s: float
-    kind: str
-    agent_id: int
-    agent_class: str
-    robot_speed_mps: float
-    relative_bearing_rad: float
-    at_fault: bool
-    phase: str = "onset"
-    obstacle_index: int = -1
-    onset_time_s: float = 0.0
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -77,7 +44,7 @@ class StepResult:
         time_s: episode time after the step; step_index: steps done so far.
         v, omega: the command actually applied (after clip_command); requested_v, requested_omega: as asked.
         clipped: whether the limits changed the command.
-        contact_onsets, contact_ends: events detected in this step.
+        contact_onsets: contacts that began in this step; contact_ends: contacts that ended (``end_s`` set).
         min_dist_agents_m: surface distance (radii subtracted) to the nearest agent, inf if none.
         min_dist_obstacles_m: surface distance to the nearest obstacle (negative inside), inf if none.
         nearest_agent_id: id of that agent, −1 if none.
@@ -91,8 +58,8 @@ class StepResult:
     requested_v: float
     requested_omega: float
     clipped: bool
-    contact_onsets: tuple[ContactEvent, ...]
-    contact_ends: tuple[ContactEvent, ...]
+    contact_onsets: tuple[Contact, ...]
+    contact_ends: tuple[Contact, ...]
     min_dist_agents_m: float
     min_dist_obstacles_m: float
     nearest_agent_id: int
@@ -101,53 +68,6 @@ class StepResult:
     @property
     def command(self) -> tuple[float, float]:
         return self.v, self.omega
-
-
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
-class WorldLog:
-    """Per-step record of an episode (row 0 of the per-state lists is the start), for offline metrics.
-
-    ``to_dict()`` is JSON-serialisable (inf distances become None); ``from_dict`` reverses it.
-    """
-
-    STATE_KEYS = ("times_s", "robot", "min_dist_agents_m", "min_dist_obstacles_m", "nearest_agent_id", "num_agents")
-    STEP_KEYS = ("commands", "requested", "clipped")
-
-    def __init__(self, meta: dict[str, Any]) -> None:
-        self.meta = meta
-        self.rows: dict[str, list] = {k: [] for k in self.STATE_KEYS + self.STEP_KEYS}
-        self.contacts: list[dict[str, Any]] = []
-
-    def record_state(self, time_s: float, robot: RobotState, d_agents: float, d_obstacles: float, nearest: int, n: int) -> None:
-        for k, v in zip(self.STATE_KEYS, (float(time_s), robot.as_array().tolist(), d_agents, d_obstacles, int(nearest), int(n))):
-            self.rows[k].append(v)
-
-    def record_step(self, res: StepResult) -> None:
-        self.rows["commands"].append([res.v, res.omega])
-        self.rows["requested"].append([res.requested_v, res.requested_omega])
-        self.rows["clipped"].append(bool(res.clipped))
-        self.contacts.extend(ev.to_dict() for ev in res.contact_onsets + res.contact_ends)
-
-    def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"meta": dict(self.meta), "contacts": [dict(c) for c in self.contacts]}
-        for k, v in self.rows.items():
-            if k.startswith("min_dist"):
-                out[k] = [_finite_or_none(x) for x in v]
-            else:
-                out[k] = [list(x) if isinstance(x, list) else x for x in v]
-        return out
-
-    @staticmethod
-    def from_dict(d: dict[str, Any]) -> dict[str, Any]:
-        """Plain arrays back from ``to_dict()`` (None distances become inf)."""
-        out = {k: d[k] for k in ("meta", "contacts")}
-        for k in WorldLog.STATE_KEYS + WorldLog.STEP_KEYS:
-            vals = d[k]
-            out[k] = np.array([np.inf if x is None else x for x in vals], float) if k.startswith("min_dist") else np.asarray(vals)
-        return out
 
 
 def _wrap(a: float) -> float:
@@ -172,12 +92,14 @@ def _sample(arr: np.ndarray, f: np.ndarray) -> np.ndarray:
 class World:
     """One episode's simulation: ``step(v, ω)`` advances robot and crowd by ``scenario.dt_s``.
 
-    Build it with ``make_world(scenario, data)`` (testbed.crowd); this constructor takes a
-    ready scene and crowd (tests use it with scripted tracks). Raises ValueError for a robot
-    start inside an obstacle or an agent, or a goal off the walkable area.
+    Build it with ``make_world(scenario, data)`` (testbed.world.sources); this constructor takes a
+    ready scene and crowd (tests use it with scripted tracks). Every step is written to
+    ``self.recorder``. Raises ValueError for a robot start inside an obstacle or an agent, or a
+    goal off the walkable area (``check_start=False`` skips these checks, for analytic cases).
     """
 
-    def __init__(self, scenario: Scenario, scene: Scene, crowd: Crowd) -> None:
+    def __init__(self, scenario: Scenario, scene: Scene, crowd: Crowd, recorder: RecorderConfig = RecorderConfig(),
+                 check_start: bool = True) -> None:
         self.scenario, self.scene, self.crowd = scenario, scene, crowd
         self.dt_s = float(scenario.dt_s)
         self.num_steps = int(math.ceil(scenario.duration_s / self.dt_s - 1e-9))
@@ -193,14 +115,13 @@ class World:
         self._trace[:, self._k0] = crowd.positions
         self._vel = np.where(np.isfinite(crowd.positions), crowd.velocities, np.nan)
         self._build_space()
-        self._validate()
+        if check_start:  # analytic cases may start the robot inside an agent on purpose
+            self._validate()
         self._active: set[tuple[str, int]] = set()
-        self._open: dict[tuple[str, int], ContactEvent] = {}
         self._last = self._distances()
-        self.log = WorldLog({"scenario": scenario.name, "scene_id": scene.scene_id, "dt_s": self.dt_s,
-                             "robot_radius_m": self._radius, "goal": [float(g) for g in scenario.goal],
-                             "crowd_mode": scenario.crowd_mode, "agent_source": scenario.agent_source, "seed": scenario.seed})
-        self.log.record_state(0.0, self.robot, self._last[0], self._last[2], self._last[1], int(crowd.present.sum()))
+        self.recorder = Recorder({int(i): str(c) for i, c in zip(crowd.ids, crowd.classes)},
+                                 {int(i): float(r) for i, r in zip(crowd.ids, crowd.radius_m)}, recorder)
+        self._record_state()
 
     # ----- pymunk -------------------------------------------------------------------------
     def _build_space(self) -> None:
@@ -336,10 +257,6 @@ class World:
     def goal_distance_m(self) -> float:
         return float(np.hypot(*(self.robot.position - np.asarray(self.scenario.goal, float))))
 
-    @property
-    def reached_goal(self) -> bool:
-        return self.goal_distance_m <= self.scenario.goal_tolerance_m
-
     def step(self, v: float, omega: float) -> StepResult:
         """Clip and apply (v, ω) for one step, move the crowd, run pymunk, report contacts and distances."""
         if self.done:
@@ -375,23 +292,38 @@ class World:
         self._last = self._distances()
         res = StepResult(self.time_s, self.step_index, vc, wc, float(v), float(omega), bool(clipped), onsets, ends,
                          self._last[0], self._last[2], self._last[1], bool(self._active))
-        self.log.record_step(res)
-        self.log.record_state(self.time_s, self.robot, self._last[0], self._last[2], self._last[1], int(after.sum()))
+        self.recorder.record_command((vc, wc), (float(v), float(omega)), bool(clipped))
+        self._record_state()
         return res
 
-    def _update_contacts(self, speed: float, robot_vel: np.ndarray) -> tuple[tuple[ContactEvent, ...], tuple[ContactEvent, ...]]:
+    def _record_state(self) -> None:
+        rows = np.flatnonzero(self.crowd.present)
+        self.recorder.record_state(self.time_s, self.robot, self._last[0], self._last[2], self.crowd.ids[rows],
+                                   self.crowd.positions[rows])
+
+    @property
+    def reached_goal(self) -> bool:
+        """The one definition of "goal reached": the robot's centre within ``goal_tolerance_m`` of the goal."""
+        return self.goal_distance_m <= self.scenario.goal_tolerance_m
+
+    def _update_contacts(self, speed: float, robot_vel: np.ndarray) -> tuple[tuple[Contact, ...], tuple[Contact, ...]]:
         active = {k for k, c in self._touch.items() if c > 0 and k[0] == "agent"}
         touched = sorted(k[1] for k, c in self._touch.items() if c > 0 and k[0] == "obstacle")
         if touched or self._inside_obstacle(self.robot.position):
             active.add(OBSTACLE_KEY)
-        onsets = tuple(self._event(k, speed, robot_vel, "onset", touched) for k in sorted(active - self._active))
-        ends = tuple(self._event(k, speed, robot_vel, "end", touched) for k in sorted(self._active - active))
-        for ev in onsets:
-            self._open[(ev.kind, ev.agent_id if ev.kind == "agent" else -1)] = ev
+        onsets = tuple(self._onset(k, speed, robot_vel, touched) for k in sorted(active - self._active))
+        for c in onsets:
+            self.recorder.contact_began(c)
+        ends = []
+        for k in sorted(self._active - active):
+            kind, agent_id = k[0], (int(self.crowd.ids[k[1]]) if k[0] == "agent" else -1)
+            ended = self.recorder.contact_ended(kind, agent_id, self.time_s)
+            if ended is not None:
+                ends.append(ended)
         self._active = active
-        return onsets, ends
+        return onsets, tuple(ends)
 
-    def _event(self, key: tuple[str, int], speed: float, robot_vel: np.ndarray, phase: str, touched: list[int]) -> ContactEvent:
+    def _onset(self, key: tuple[str, int], speed: float, robot_vel: np.ndarray, touched: list[int]) -> Contact:
         here = self.robot.position
         if key[0] == "agent":
             row = key[1]
@@ -406,13 +338,8 @@ class World:
             agent_id, cls = -1, "obstacle"
         rel = np.asarray(target, float) - here
         bearing = _wrap(math.atan2(rel[1], rel[0]) - self.robot.theta_rad) if np.any(rel != 0) else 0.0
-        now = self.time_s
-        if phase == "onset":
-            at_fault = bool(speed > AT_FAULT_SPEED_MPS and float(robot_vel @ rel) > 0)
-            return ContactEvent(now, key[0], agent_id, cls, float(speed), bearing, at_fault, "onset", index, now)
-        start = self._open.pop((key[0], agent_id if key[0] == "agent" else -1), None)
-        return ContactEvent(now, key[0], agent_id, cls, float(speed), bearing, bool(start and start.at_fault), "end",
-                            index, start.time_s if start else now)
+        at_fault = bool(speed > AT_FAULT_SPEED_MPS and float(robot_vel @ rel) > 0)
+        return Contact(self.time_s, key[0], agent_id, cls, float(speed), bearing, at_fault, None, index)
 
     # ----- what others see -----------------------------------------------------------------
     def _rows_of(self, ids: np.ndarray) -> np.ndarray:

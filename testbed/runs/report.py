@@ -10,21 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.metrics import Aggregate, aggregate, spearman
-from testbed.record import EpisodeRecord
-from testbed.results import read_records
+from testbed.runs.metrics import METRICS, Aggregate, aggregate, spearman
+from testbed.runs.record import EpisodeRecord
+from testbed.runs.results import read_records
 
-# (column title, metric, format) of the side-by-side table, after the open-loop columns.
-TABLE_METRICS = (
-    ("success", "success", "{:.2f}"), ("collision", "collision", "{:.2f}"), ("at-fault", "at_fault", "{:.2f}"),
-    ("min dist m", "min_distance_m", "{:.2f}"), ("intrusion", "intrusion_time", "{:.3f}"),
-    ("time to goal s", "time_to_goal_s", "{:.1f}"), ("path ratio", "path_ratio", "{:.2f}"),
-    ("jerk m/s³", "mean_abs_jerk", "{:.2f}"), ("freeze s", "freeze_time_s", "{:.1f}"),
-    ("fc p50 ms", "forecaster_p50_ms", "{:.2f}"), ("MPC p50 ms", "controller_p50_ms", "{:.1f}"),
-    ("MPC p95 ms", "controller_p95_ms", "{:.1f}"),
-)
-PLOT_METRICS = ("success", "collision", "at_fault", "min_distance_m", "intrusion_time", "time_to_goal_s",
-                "path_ratio", "freeze_time_s")
+# The side-by-side table's columns after the open-loop ones: every registered metric with table=True.
+TABLE_METRICS = tuple(m for m in METRICS.values() if m.table)
+PLOT_METRICS = ("success", "collision", "at_fault", "min_distance_m", "min_ttc_s", "intrusion_time", "time_to_goal_s",
+                "freeze_time_s")
 
 
 def _fmt(value: float, fmt: str) -> str:
@@ -39,7 +32,7 @@ def _ci(a: Aggregate, fmt: str) -> str:
 
 def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: bool = True) -> dict:
     """Aggregate per forecaster; write summary.json/.csv/.md and plots; return the summary."""
-    from testbed.openloop import trajnet_test_scores
+    from testbed.runs.openloop import trajnet_test_scores
 
     run_dir = Path(run_dir)
     records = read_records(run_dir)
@@ -100,7 +93,7 @@ def _spearman(rows: dict) -> dict:
 
 
 def markdown_table(summary: dict) -> str:
-    head = ["forecaster", "episodes ok/failed", "TrajNet minADE/minFDE px", "episode minADE/minFDE m"] + [t for t, _, _ in TABLE_METRICS]
+    head = ["forecaster", "episodes ok/failed", "TrajNet minADE/minFDE px", "episode minADE/minFDE m"] + [m.title for m in TABLE_METRICS]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for fc, row in summary["rows"].items():
         m = {k: Aggregate(**v) for k, v in row["metrics"].items()}
@@ -108,8 +101,8 @@ def markdown_table(summary: dict) -> str:
         tj_s = f"{tj['min_ade_px']:.2f} / {tj['min_fde_px']:.2f} (K={tj['k']})" if tj else "–"
         ep_s = f"{_fmt(m['episode_min_ade_m'].mean, '{:.2f}')} / {_fmt(m['episode_min_fde_m'].mean, '{:.2f}')}"
         cells = [fc, f"{row['ok']}/{row['failed']}", tj_s, ep_s]
-        for _, key, fmt in TABLE_METRICS:
-            cells.append(_ci(m[key], fmt) if key in ("success", "collision", "at_fault", "min_distance_m") else _fmt(m[key].mean, fmt))
+        for spec in TABLE_METRICS:
+            cells.append(_ci(m[spec.name], spec.fmt) if spec.ci else _fmt(m[spec.name].mean, spec.fmt))
         lines.append("| " + " | ".join(cells) + " |")
     sp = summary.get("spearman_minade_vs_atfault", {})
     lines.append("")

@@ -5,16 +5,20 @@ from __future__ import annotations
 import json
 import os
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
-from testbed.record import EpisodeRecord
+from testbed.runs.record import EpisodeRecord, write_arrays
 
 EPISODES_FILE = "episodes.jsonl"
 
 
-def append_record(run_dir: Path, rec: EpisodeRecord) -> None:
-    """One JSON line per finished episode, flushed and fsync'd, so a crash loses nothing already written."""
+def append_record(run_dir: Path, rec: EpisodeRecord) -> EpisodeRecord:
+    """One JSON line per finished episode, flushed and fsync'd, so a crash loses nothing already written.
+    The arrays sidecar is written (atomically) first, so a line never points at a missing file."""
+    run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    rec = write_arrays(run_dir, rec)
     line = json.dumps(rec.to_json(), separators=(",", ":")) + "\n"
     path = run_dir / EPISODES_FILE
     with open(path, "a+b") as fh:
@@ -26,6 +30,7 @@ def append_record(run_dir: Path, rec: EpisodeRecord) -> None:
         fh.write(line.encode())
         fh.flush()
         os.fsync(fh.fileno())
+    return rec
 
 
 def read_records(run_dir: Path) -> list[EpisodeRecord]:
@@ -40,7 +45,7 @@ def read_records(run_dir: Path) -> list[EpisodeRecord]:
             if not line.strip():
                 continue
             try:
-                rec = EpisodeRecord.from_json(json.loads(line))
+                rec = replace(EpisodeRecord.from_json(json.loads(line)), run_dir=str(run_dir))
             except (json.JSONDecodeError, TypeError, KeyError) as exc:
                 warnings.warn(f"{path}:{i}: skipping corrupt episode line ({type(exc).__name__}: {exc})", stacklevel=2)
                 continue

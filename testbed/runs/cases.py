@@ -1,10 +1,11 @@
-"""Analytic controller cases without SDD: a hand-made scene, scripted agents, a tiny closed loop.
+"""Analytic controller cases without SDD: a hand-made scene, scripted agents and scripted forecasts,
+closed by the one episode core (``testbed.runs.episode.Episode``).
 
-Used by the controller tests, ``bench_mpc`` and ``render_bimodal_case``. The loop is the
-simplest one that exercises the controller contract: every ``dt_s`` (0.1 s) the controller
-gets a :class:`ControlObservation` and the latest :class:`Forecast` (re-issued every 0.4 s,
-``age_s`` since), its command is clipped (``clip_command``) and integrated
-(``step_unicycle``). Agents follow scripted paths and never react.
+Used by the controller tests, ``bench_mpc`` and ``render_bimodal_case``. The scripted agents become
+logged tracks of a replayed crowd; the case's forecast (its scripted modes, or constant velocity /
+"stays put" from the truth) is issued by ``CaseForecaster`` on the core's 0.4 s schedule, so the
+controller sees exactly what it would in ``testbed run``: aged forecasts aligned to its slots,
+clipped commands, pymunk contacts, the same recorder.
 """
 
 from __future__ import annotations
@@ -14,20 +15,26 @@ from typing import Callable
 
 import numpy as np
 
+from forecaster.api import Prediction, SceneContext, SceneFreeForecaster
+from forecaster.constants import FORECAST_DT_S, HORIZON_STEPS
 from testbed.control.base import ControlObservation, Controller, Forecast
-from testbed.robot import RobotLimits, RobotState, clip_command, step_unicycle
+from testbed.runs.episode import Episode, EpisodeConfig
+from testbed.scenario.spec import RobotLimits, Scenario
+from testbed.world.crowd import AgentTracks, CrowdParams, LoggedCrowd, history_steps_for
+from testbed.world.physics import World
+from testbed.world.recorder import RecorderConfig
+from testbed.world.robot import RobotState, clip_command, step_unicycle
+from testbed.world.scene import Scene
 
 __all__ = [
     "AGENT_RADIUS_M", "Case", "CaseResult", "ControlObservation", "RobotState", "bimodal_case", "clip_command",
     "head_on_case", "obstacle_case", "overlap_case", "plaza_scene", "polyline_track", "run_case", "step_unicycle",
     "turning_track",
 ]
-from testbed.scenario import Scenario
-from testbed.scene import Scene
 
-FORECAST_DT_S = 0.4
-FORECAST_STEPS = 12
-AGENT_RADIUS_M = 0.3
+FORECAST_STEPS = HORIZON_STEPS
+AGENT_RADIUS_M = 0.3  # the crowd's pedestrian radius (CrowdParams)
+GOAL_TOLERANCE_M = 0.2  # the cases end this close to the goal
 
 
 def plaza_scene(size_m: float = 20.0, meters_per_pixel: float = 0.05, blocks: tuple[tuple[float, float, float, float], ...] = ()) -> Scene:
@@ -114,9 +121,39 @@ class Case:
         return Forecast(traj, probs, np.full(m, AGENT_RADIUS_M), np.ones(m, bool), 0.0, FORECAST_DT_S)
 
 
+class CaseForecaster(SceneFreeForecaster):
+    """Issues a case's scripted forecast at the episode's current time (``clock``); each history row is
+    matched to the scripted agent whose true position is nearest its newest point."""
+
+    name = "case"
+
+    def __init__(self, case: Case, clock: Callable[[], float]) -> None:
+        self.case, self.clock = case, clock
+
+    def predict(self, history: np.ndarray, scene: SceneContext | None) -> Prediction:
+        t = self.clock()
+        fc = self.case.forecast(t)
+        truth_now = np.array([f(t) for f in self.case.truth]).reshape(-1, 2)
+        rows = np.argmin(np.linalg.norm(history[:, -1, None, :] - truth_now[None], axis=2), axis=1)
+        return Prediction(fc.trajectories[rows, :, 1:], fc.probabilities[rows])
+
+
+def case_tracks(case: Case, params: CrowdParams = CrowdParams()) -> AgentTracks:
+    """The scripted agents as logged pedestrian tracks on the simulation grid (history and future margins)."""
+    dt = case.scenario.dt_s
+    k0 = history_steps_for(dt, params)
+    n = int(np.ceil(case.duration_s / dt - 1e-9))
+    n_future = int(np.ceil(params.future_s / dt - 1e-9)) + 1
+    t = (np.arange(k0 + n + n_future + 1) - k0) * dt
+    pos = np.array([[f(tk) for tk in t] for f in case.truth], float).reshape(len(case.truth), len(t), 2)
+    classes = np.array(["Pedestrian"] * len(case.truth))
+    return AgentTracks(np.arange(len(case.truth)), classes, params.radius_of(classes), pos, k0, dt)
+
+
 @dataclass
 class CaseResult:
-    """Closed-loop log. Attributes: times [T], robot [T, 5], agents [T, M, 2], commands [T, 2], stats, plans."""
+    """Closed-loop log. Attributes: times [T], robot [T, 5] (state before each step), agents [T, M, 2],
+    commands [T, 2] (as requested), stats (the MPC's ``stats`` dict; {} for other controllers), plans."""
 
     case: Case
     times: np.ndarray
@@ -150,41 +187,34 @@ class CaseResult:
 
 
 def run_case(case: Case, controller: Controller, record_plans: bool = False) -> CaseResult:
-    """Closed loop at ``scenario.dt_s`` for ``case.duration_s`` (stops early within 0.2 m of the goal)."""
-    sc = case.scenario
-    controller.reset(sc, case.scene)
-    state = RobotState(*sc.robot_start)
-    goal = np.asarray(sc.goal, float)
-    steps = int(round(case.duration_s / sc.dt_s))
-    every = int(round(FORECAST_DT_S / sc.dt_s))
-    times, robot, agents, commands, plans = [], [], [], [], []
-    forecast, t_issue = None, 0.0
-    for n in range(steps):
-        t = n * sc.dt_s
-        if n % every == 0:
-            forecast, t_issue = case.forecast(t), t
-        pos = np.array([f(t) for f in case.truth]).reshape(-1, 2)
-        vel = np.array([(f(t) - f(t - sc.dt_s)) / sc.dt_s for f in case.truth]).reshape(-1, 2)
-        obs = ControlObservation(t, state.as_array(), goal, pos, vel, np.full(len(pos), AGENT_RADIUS_M))
-        fc = Forecast(forecast.trajectories, forecast.probabilities, forecast.radius_m, forecast.valid, t - t_issue, forecast.dt_s)
-        v, w = controller.act(obs, fc)
-        times.append(t)
-        robot.append(state.as_array())
-        agents.append(pos)
-        commands.append((v, w))
-        if record_plans:
-            plans.append(None if getattr(controller, "last_plan", None) is None else controller.last_plan.copy())
-        v, w, _ = clip_command(sc.robot, state, v, w, sc.dt_s)
-        state = step_unicycle(state, v, w, sc.dt_s)
-        if np.linalg.norm(state.position - goal) < 0.2:
-            break
-    stats = getattr(controller, "stats", {})
-    return CaseResult(case, np.array(times), np.array(robot), np.array(agents), np.array(commands), stats, plans)
+    """Closed loop at ``scenario.dt_s`` for ``case.duration_s`` through the episode core (ends within
+    0.2 m of the goal)."""
+    from testbed.control.mpc import MPCController
+
+    sc = case.scenario.with_(duration_s=case.duration_s, goal_tolerance_m=GOAL_TOLERANCE_M)
+    tracks = case_tracks(case)
+    config = EpisodeConfig(recorder=RecorderConfig(radius_m=1e6, keep_modes=0, keep_plans=record_plans))
+    world = World(sc, case.scene, LoggedCrowd(tracks, "replay", CrowdParams(), case.scene), config.recorder,
+                  check_start=False)
+    episode = Episode(sc, CaseForecaster(case, lambda: world.time_s), controller, config=config, world=world)
+    while not episode.done:
+        episode.step()
+    rec, arr = world.recorder, world.recorder.arrays()
+    steps = len(rec.commands)
+    agents = np.full((steps, len(case.truth), 2), np.nan)
+    cols = np.searchsorted(arr["agent_ids"], np.arange(len(case.truth)))
+    known = cols < len(arr["agent_ids"])
+    agents[:, known] = arr["agent_xy"][:steps, cols[known]]
+    plans = [None if p is None or not np.isfinite(p).any() else p for p in arr.get("plans", [])] if record_plans else []
+    stats = controller.stats if isinstance(controller, MPCController) else {}
+    return CaseResult(case, np.asarray(rec.times_s[:steps]), np.asarray(rec.robot[:steps]), agents,
+                      np.asarray(rec.requested), stats, plans)
 
 
 # ---------------------------------------------------------------- the analytic cases
 def _scenario(start: tuple[float, float, float], goal: tuple[float, float], **kw) -> Scenario:
-    return Scenario(name="case", scene_id="plaza", agent_source="synthetic", robot_start=start, goal=goal, robot=RobotLimits(), **kw)
+    return Scenario(name="case", scene_id="plaza", agent_source="synthetic", robot_start=start, goal=goal, robot=RobotLimits(),
+                    goal_tolerance_m=GOAL_TOLERANCE_M, **kw)
 
 
 def head_on_case(prediction: str = "cv", speed_mps: float = 1.2) -> Case:

@@ -17,11 +17,11 @@ from typing import Any, Iterable
 import numpy as np
 
 from testbed.control.base import Forecast
-from testbed.control.cases import AGENT_RADIUS_M, FORECAST_DT_S, FORECAST_STEPS, Case, bimodal_case, plaza_scene, run_case
+from testbed.runs.cases import AGENT_RADIUS_M, FORECAST_DT_S, FORECAST_STEPS, Case, bimodal_case, plaza_scene, run_case
 from testbed.control.mpc import MPCController
 from testbed.control.mpc_options import MPCOptions
-from testbed.robot import RobotLimits
-from testbed.scenario import Scenario
+from testbed.scenario.spec import RobotLimits
+from testbed.scenario.spec import Scenario
 
 
 class _FanCase(Case):

@@ -1,7 +1,11 @@
-"""`testbed bench`: every closed-loop performance figure in one JSON document (medians, same-process baselines)."""
+"""`testbed bench`: every closed-loop performance figure in one JSON document (medians, same-process baselines).
+
+Parts: ``sim_only`` (the world alone), ``mpc`` (solve times, testbed.bench.mpc), ``episodes`` (real-time
+factor per forecaster through the episode core) and ``sweep`` (1 vs 2 workers, local and Ray)."""
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import statistics
@@ -9,14 +13,61 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from forecaster.data.root import DataRootError, resolve_data_root
 
 SIM_SCENE = "little_0"          # 51 s recording; the 60 s figure is scaled from its per-step rate
 
 
-def bench_sim(data, quick: bool) -> dict:
-    from testbed.crowd import simulate_only
+def simulate_only(scene_id: str, start_s: float = 0.0, duration_s: float | None = None, data: str | Path | None = None,
+                  crowd_mode: str = "replay", dt_s: float = 0.1) -> dict:
+    """Simulation speed with every logged agent and no controller (robot standing still on walkable ground).
 
+    ``start_s`` before the first annotated frame starts there instead; ``duration_s`` None runs
+    to the end of the annotations. Returns steps, wall time (loading excluded), steps/s, the
+    real-time factor and the wall time a 60 s episode would take.
+    """
+    from forecaster.constants import RAW_FPS
+    from forecaster.data.root import resolve_data_root
+    from testbed.placement import standing_point
+    from testbed.scenario.spec import Scenario
+    from testbed.world.crowd import CrowdParams, tracks_from_annotations
+    from testbed.world.scene import SYNTHETIC_SCENE_ID, load_scene
+    from testbed.world.sources import cached_annotations, make_world
+
+    root = resolve_data_root(data)
+    t_load = time.perf_counter()
+    ann = cached_annotations(scene_id, root) if scene_id != SYNTHETIC_SCENE_ID else None
+    if ann is None:
+        raise ValueError(f"simulate_only needs an SDD scene with annotations, got {scene_id!r}")
+    start_s = max(float(start_s), float(ann.frame.min()) / RAW_FPS)
+    last_s = float(ann.frame.max()) / RAW_FPS
+    duration = (last_s - start_s) if duration_s is None else duration_s
+    scene = load_scene(scene_id, root)
+    params = CrowdParams()
+    tracks = tracks_from_annotations(ann, scene.meters_per_pixel, start_s, duration, dt_s, params)
+    xy = standing_point(scene, tracks)
+    sc = Scenario(name=f"sim_only_{scene_id}", scene_id=scene_id, start_s=start_s, duration_s=duration,
+                  robot_start=(xy[0], xy[1], 0.0), goal=xy, crowd_mode=crowd_mode, dt_s=dt_s)
+    world = make_world(sc, root, params)
+    setup_s = time.perf_counter() - t_load
+    counts = []
+    t0 = time.perf_counter()
+    while not world.done:
+        world.step(0.0, 0.0)
+        counts.append(int(world.crowd.present.sum()))
+    wall = time.perf_counter() - t0
+    steps = world.step_index
+    return {"scene_id": scene_id, "start_s": start_s, "duration_s": round(duration, 3), "dt_s": dt_s, "crowd_mode": crowd_mode,
+            "steps": steps, "wall_s": wall, "setup_s": setup_s, "steps_per_s": steps / wall if wall > 0 else math.inf,
+            "realtime_factor": steps * dt_s / wall if wall > 0 else math.inf,
+            "wall_s_per_60s_episode": wall / max(steps, 1) * (60.0 / dt_s),
+            "agents_mean": float(np.mean(counts)) if counts else 0.0, "agents_max": max(counts, default=0),
+            "contacts": len(world.recorder.contacts)}
+
+
+def bench_sim(data, quick: bool) -> dict:
     runs = [simulate_only(SIM_SCENE, 0.0, None, data) for _ in range(1 if quick else 3)]
     best = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
     return best
@@ -24,17 +75,14 @@ def bench_sim(data, quick: bool) -> dict:
 
 def bench_episodes(data, quick: bool) -> dict:
     """Real-time factor (simulated s per wall s) of one episode per forecaster, MPC controller."""
-    from testbed.control import load_controller
-    from testbed.episode import run_episode
-    from testbed.sweep import cached_forecaster
-
-    from testbed.cli import default_forecasters
+    from testbed import plugins
+    from testbed.runs.episode import run_episode
 
     scenarios = _bench_scenarios(data, quick)
-    ctrl = load_controller("mpc")
+    ctrl = plugins.controller("mpc")
     out = {}
-    for name in default_forecasters(scenarios):
-        fc = cached_forecaster(name)
+    for name in plugins.default_forecasters(scenarios):
+        fc = plugins.forecaster(name)
         rtf, ms = [], []
         for s in scenarios:
             t0 = time.perf_counter()
@@ -50,7 +98,7 @@ def bench_episodes(data, quick: bool) -> dict:
 
 
 def _bench_scenarios(data, quick: bool):
-    from testbed.scenario_file import load_scenarios
+    from testbed.scenario.loader import load_scenarios
 
     root = Path(__file__).resolve().parent.parent / "scenarios"
     try:
@@ -62,8 +110,8 @@ def _bench_scenarios(data, quick: bool):
 
 def bench_sweep(data, quick: bool) -> dict:
     """Episodes/min of the same sweep on 1 and 2 local workers (and Ray with 2 when installed)."""
-    from testbed.scenario_file import file_hash, load_scenarios
-    from testbed.sweep import expand, run_sweep
+    from testbed.scenario.loader import file_hash, load_scenarios
+    from testbed.runs.sweep import expand, run_sweep
 
     path = Path(__file__).resolve().parent.parent / "scenarios" / "circle_crossing.py"
 
@@ -106,7 +154,7 @@ def run_bench(parts: list[str], data=None, quick: bool = False) -> dict:
     if "sim_only" in parts:
         out["sim_only"] = bench_sim(root, quick) if root else {"skipped": "needs SDD (LOOPCAST_SDD)"}
     if "mpc" in parts:
-        from testbed.control.bench import bench_mpc
+        from testbed.bench.mpc import bench_mpc
 
         out["mpc"] = bench_mpc(quick=quick)
     if "episodes" in parts:

@@ -6,33 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from testbed.scenario.spec import RobotLimits
 
-@dataclass(frozen=True)
-class RobotLimits:
-    """Physical limits of the robot.
-
-    Attributes:
-        radius_m: disc radius used for contacts and clearance.
-        v_max_mps: forward speed limit (no reversing below v_min_mps).
-        v_min_mps: lowest commanded speed (0 = no reversing).
-        omega_max_radps: turn-rate limit.
-        accel_max_mps2: |dv/dt| limit.
-        alpha_max_radps2: |dω/dt| limit.
-    """
-
-    radius_m: float = 0.3
-    v_max_mps: float = 1.2
-    v_min_mps: float = 0.0
-    omega_max_radps: float = 1.5
-    accel_max_mps2: float = 1.5
-    alpha_max_radps2: float = 4.0
-
-    def __post_init__(self) -> None:
-        for name in ("radius_m", "v_max_mps", "omega_max_radps", "accel_max_mps2", "alpha_max_radps2"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"RobotLimits.{name} must be > 0, got {getattr(self, name)}")
-        if not self.v_min_mps <= self.v_max_mps:
-            raise ValueError(f"RobotLimits.v_min_mps must be <= v_max_mps={self.v_max_mps}, got {self.v_min_mps}")
+__all__ = ["RobotLimits", "RobotState", "clip_command", "step_unicycle"]
 
 
 @dataclass(frozen=True)

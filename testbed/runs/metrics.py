@@ -1,5 +1,10 @@
-"""Closed-loop metrics (DESIGN.md): pure functions ``EpisodeRecord -> float`` in a registry, and
-aggregation over episodes as mean with a 95% bootstrap confidence interval."""
+"""Closed-loop metrics (DESIGN.md): pure functions ``EpisodeRecord -> float`` in a self-describing
+registry, and aggregation over episodes as mean with a 95% bootstrap confidence interval.
+
+A new metric is one decorated function in this file: ``@metric(title, fmt, rate=..., table=...)``.
+The report's table, CSV and plots come from the registry (``METRICS``), and the paired comparison
+uses ``rate`` to choose McNemar (0/1 outcomes) or a paired bootstrap of the mean difference.
+"""
 
 from __future__ import annotations
 
@@ -8,10 +13,52 @@ from typing import Callable
 
 import numpy as np
 
-from testbed.record import EpisodeRecord
+from testbed.runs.record import EpisodeRecord, load_arrays
 
 INTRUSION_DISTANCE_M = 0.5   # personal-space threshold (Francis et al. 2023)
 FREEZE_SPEED_MPS = 0.05
+TTC_CAP_S = 10.0             # min TTC is capped here (never on a collision course within 10 s counts as 10 s)
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A registered episode metric.
+
+    Attributes:
+        name: key in summaries and CSVs; fn: ``EpisodeRecord -> float`` (NaN where undefined for the episode).
+        title: column title; fmt: format of its value.
+        rate: a 0/1 outcome per episode (its mean is a rate; paired comparison by McNemar).
+        table: shown in the side-by-side table; ci: the table shows its 95% CI.
+        higher_is_better: the direction for "worst first" orderings and plain-language verdicts (None: neither).
+        aggregate: how episodes combine: ``mean`` over the episodes where it is defined.
+    """
+
+    name: str
+    fn: Callable[[EpisodeRecord], float]
+    title: str
+    fmt: str = "{:.2f}"
+    rate: bool = False
+    table: bool = False
+    ci: bool = False
+    higher_is_better: bool | None = None
+    aggregate: str = "mean"
+
+    def __call__(self, rec: EpisodeRecord) -> float:
+        return self.fn(rec)
+
+
+METRICS: dict[str, Metric] = {}
+
+
+def metric(name: str, title: str, fmt: str = "{:.2f}", rate: bool = False, table: bool = False, ci: bool = False,
+           higher_is_better: bool | None = None):
+    """Register ``fn`` under ``name`` (the order of registration is the order of the table's columns)."""
+
+    def wrap(fn: Callable[[EpisodeRecord], float]) -> Callable[[EpisodeRecord], float]:
+        METRICS[name] = Metric(name, fn, title, fmt, rate, table, ci, higher_is_better)
+        return fn
+
+    return wrap
 
 
 def _distance_to_goal(rec: EpisodeRecord) -> np.ndarray:
@@ -25,49 +72,95 @@ def goal_step(rec: EpisodeRecord) -> int | None:
     return int(hit[0]) if hit.size else None
 
 
+@metric("agent_collisions", "agent contacts", "{:.2f}", higher_is_better=False)
 def agent_collisions(rec: EpisodeRecord) -> float:
     return float(sum(c.kind == "agent" for c in rec.contacts))
 
 
+@metric("obstacle_collisions", "obstacle contacts", "{:.2f}", higher_is_better=False)
 def obstacle_collisions(rec: EpisodeRecord) -> float:
     return float(sum(c.kind == "obstacle" for c in rec.contacts))
 
 
+@metric("at_fault_collisions", "at-fault contacts", "{:.2f}", higher_is_better=False)
 def at_fault_collisions(rec: EpisodeRecord) -> float:
     return float(sum(c.kind == "agent" and c.at_fault for c in rec.contacts))
 
 
-def collision(rec: EpisodeRecord) -> float:
-    """1 if the robot touched an agent or a static obstacle at any step."""
-    return float(len(rec.contacts) > 0)
-
-
-def at_fault(rec: EpisodeRecord) -> float:
-    """1 if any agent contact was at fault (robot faster than 0.1 m/s, moving towards the agent at onset)."""
-    return float(at_fault_collisions(rec) > 0)
-
-
+@metric("success", "success", rate=True, table=True, ci=True, higher_is_better=True)
 def success(rec: EpisodeRecord) -> float:
     """Reached the goal before the time limit with no at-fault collision (and no obstacle contact)."""
     return float(goal_step(rec) is not None and at_fault(rec) == 0 and obstacle_collisions(rec) == 0)
 
 
+@metric("collision", "collision", rate=True, table=True, ci=True, higher_is_better=False)
+def collision(rec: EpisodeRecord) -> float:
+    """1 if the robot touched an agent or a static obstacle at any step."""
+    return float(len(rec.contacts) > 0)
+
+
+@metric("at_fault", "at-fault", rate=True, table=True, ci=True, higher_is_better=False)
+def at_fault(rec: EpisodeRecord) -> float:
+    """1 if any agent contact was at fault (robot faster than 0.1 m/s, moving towards the agent at onset)."""
+    return float(at_fault_collisions(rec) > 0)
+
+
+@metric("timeout", "timeout", rate=True, higher_is_better=False)
 def timeout(rec: EpisodeRecord) -> float:
     return float(goal_step(rec) is None)
 
 
+@metric("min_distance_m", "min dist m", table=True, ci=True, higher_is_better=True)
 def min_distance(rec: EpisodeRecord) -> float:
     """Smallest surface distance to any agent (radii subtracted; negative = overlap)."""
     d = np.asarray(rec.min_dist_agents_m, dtype=float)
     return float(d.min()) if d.size else float("inf")
 
 
+@metric("min_ttc_s", "min TTC s", "{:.1f}", table=True, higher_is_better=True)
+def min_ttc(rec: EpisodeRecord) -> float:
+    """Minimum over the episode of the constant-velocity time-to-collision between the robot and any
+    recorded agent (within 20 m), capped at ``TTC_CAP_S``; 0 while overlapping. Agent velocities are the
+    recorded positions' finite differences over one step; the robot's is v·(cos θ, sin θ) of its state."""
+    try:
+        arr = load_arrays(rec)
+    except FileNotFoundError:  # a record written before agents were recorded
+        return float("nan")
+    xy = arr["agent_xy"].astype(float)  # [T+1, A, 2]
+    if xy.shape[1] == 0 or xy.shape[0] < 2:
+        return TTC_CAP_S
+    robot = rec.robot_array()[1:]
+    p_rel = xy[1:] - robot[:, None, :2]
+    v_agent = (xy[1:] - xy[:-1]) / rec.dt_s
+    v_robot = robot[:, 3:4] * np.stack([np.cos(robot[:, 2]), np.sin(robot[:, 2])], axis=1)
+    v_rel = v_agent - v_robot[:, None, :]
+    reach = arr["agent_radius_m"].astype(float)[None, :] + rec.robot_radius_m
+    ttc = time_to_collision(p_rel, v_rel, reach)
+    ttc = ttc[np.isfinite(p_rel).all(-1) & np.isfinite(v_rel).all(-1)]
+    return float(min(ttc.min(initial=np.inf), TTC_CAP_S))
+
+
+def time_to_collision(p: np.ndarray, v: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Smallest τ ≥ 0 with |p + v τ| = reach for relative positions p [..., 2] and velocities v [..., 2]
+    (0 when already within reach, inf when the discs never meet at constant velocity)."""
+    a = (v * v).sum(-1)
+    b = 2.0 * (p * v).sum(-1)
+    c = (p * p).sum(-1) - reach**2
+    disc = b * b - 4.0 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+    out = np.where((disc >= 0) & (a > 0) & (tau >= 0), tau, np.inf)
+    return np.where(c <= 0, 0.0, out)
+
+
+@metric("intrusion_time", "intrusion", "{:.3f}", table=True, higher_is_better=False)
 def intrusion_time(rec: EpisodeRecord) -> float:
     """Fraction of time with surface distance to an agent below 0.5 m."""
     d = np.asarray(rec.min_dist_agents_m, dtype=float)
     return float((d < INTRUSION_DISTANCE_M).mean()) if d.size else 0.0
 
 
+@metric("time_to_goal_s", "time to goal s", "{:.1f}", table=True, higher_is_better=False)
 def time_to_goal(rec: EpisodeRecord) -> float:
     """Seconds to reach the goal, successful episodes only (NaN otherwise)."""
     return float(rec.times_s[goal_step(rec)] - rec.times_s[0]) if success(rec) else float("nan")
@@ -80,6 +173,7 @@ def path_length(rec: EpisodeRecord) -> float:
     return float(np.linalg.norm(np.diff(r[:, :2], axis=0), axis=1).sum())
 
 
+@metric("path_ratio", "path ratio", table=True, higher_is_better=False)
 def path_ratio(rec: EpisodeRecord) -> float:
     """Path length to the goal over the straight-line distance from the start to the goal's tolerance
     circle (so a straight drive scores 1, not 1 − tolerance/distance); NaN if the goal was not reached."""
@@ -90,6 +184,7 @@ def path_ratio(rec: EpisodeRecord) -> float:
     return path_length(rec) / max(straight, 1e-9)
 
 
+@metric("mean_abs_jerk", "jerk m/s³", table=True, higher_is_better=False)
 def mean_abs_jerk(rec: EpisodeRecord) -> float:
     """Mean |d³s/dt³| of the robot's linear motion (m/s³), from the recorded speeds."""
     v = rec.robot_array()[:, 3]
@@ -98,6 +193,7 @@ def mean_abs_jerk(rec: EpisodeRecord) -> float:
     return float(np.abs(np.diff(v, n=2)).mean() / rec.dt_s**2)
 
 
+@metric("freeze_time_s", "freeze s", "{:.1f}", table=True, higher_is_better=False)
 def freeze_time(rec: EpisodeRecord) -> float:
     """Seconds with speed < 0.05 m/s while away from the goal."""
     r = rec.robot_array()[1:]
@@ -109,67 +205,50 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else float("nan")
 
 
-def controller_p50_ms(rec: EpisodeRecord) -> float:
-    return _pct(rec.controller_ms, 50)
-
-
-def controller_p95_ms(rec: EpisodeRecord) -> float:
-    return _pct(rec.controller_ms, 95)
-
-
-def controller_max_ms(rec: EpisodeRecord) -> float:
-    return float(max(rec.controller_ms)) if rec.controller_ms else float("nan")
-
-
-def fallback_rate(rec: EpisodeRecord) -> float:
-    return rec.fallback_steps / max(len(rec.commands), 1)
-
-
+@metric("forecaster_p50_ms", "fc p50 ms", table=True)
 def forecaster_p50_ms(rec: EpisodeRecord) -> float:
     return _pct(rec.forecaster_ms, 50)
 
 
+@metric("controller_p50_ms", "ctrl p50 ms", "{:.1f}", table=True)
+def controller_p50_ms(rec: EpisodeRecord) -> float:
+    return _pct(rec.controller_ms, 50)
+
+
+@metric("controller_p95_ms", "ctrl p95 ms", "{:.1f}", table=True)
+def controller_p95_ms(rec: EpisodeRecord) -> float:
+    return _pct(rec.controller_ms, 95)
+
+
+@metric("controller_max_ms", "ctrl max ms", "{:.1f}")
+def controller_max_ms(rec: EpisodeRecord) -> float:
+    return float(max(rec.controller_ms)) if rec.controller_ms else float("nan")
+
+
+@metric("fallback_rate", "fallback rate", "{:.3f}", higher_is_better=False)
+def fallback_rate(rec: EpisodeRecord) -> float:
+    return rec.fallback_steps / max(len(rec.commands), 1)
+
+
+@metric("forecaster_p95_ms", "fc p95 ms")
 def forecaster_p95_ms(rec: EpisodeRecord) -> float:
     return _pct(rec.forecaster_ms, 95)
 
 
+@metric("episode_min_ade_m", "episode minADE m", higher_is_better=False)
 def episode_min_ade_m(rec: EpisodeRecord) -> float:
     """In-episode minADE (m) of the forecasts against the logged futures (agents with a complete future)."""
     return float(np.mean(rec.forecast_min_ade_m)) if rec.forecast_min_ade_m else float("nan")
 
 
+@metric("episode_min_fde_m", "episode minFDE m", higher_is_better=False)
 def episode_min_fde_m(rec: EpisodeRecord) -> float:
     return float(np.mean(rec.forecast_min_fde_m)) if rec.forecast_min_fde_m else float("nan")
 
 
-METRICS: dict[str, Callable[[EpisodeRecord], float]] = {
-    "success": success,
-    "collision": collision,
-    "at_fault": at_fault,
-    "agent_collisions": agent_collisions,
-    "at_fault_collisions": at_fault_collisions,
-    "obstacle_collisions": obstacle_collisions,
-    "timeout": timeout,
-    "min_distance_m": min_distance,
-    "intrusion_time": intrusion_time,
-    "time_to_goal_s": time_to_goal,
-    "path_ratio": path_ratio,
-    "mean_abs_jerk": mean_abs_jerk,
-    "freeze_time_s": freeze_time,
-    "controller_p50_ms": controller_p50_ms,
-    "controller_p95_ms": controller_p95_ms,
-    "controller_max_ms": controller_max_ms,
-    "fallback_rate": fallback_rate,
-    "forecaster_p50_ms": forecaster_p50_ms,
-    "forecaster_p95_ms": forecaster_p95_ms,
-    "episode_min_ade_m": episode_min_ade_m,
-    "episode_min_fde_m": episode_min_fde_m,
-}
-
-
 def episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
     """Every registered metric of one (successfully run) episode."""
-    return {name: fn(rec) for name, fn in METRICS.items()}
+    return {name: m.fn(rec) for name, m in METRICS.items()}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,63 @@
+"""The one plug-in loader: forecasters and controllers by registered name or ``package.module:ClassName``,
+cached once per process (a sweep worker loads each once and reuses it across episodes).
+
+Forecasters come from ``forecaster.registry``; controllers from ``testbed.control.CONTROLLERS``;
+both resolve import paths with ``forecaster.registry.import_object``.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from forecaster.api import Forecaster
+from forecaster.constants import BENCHMARK_K
+from forecaster.registry import available_forecasters, checkpoint_id, load_forecaster
+from testbed.control import CONTROLLERS, Controller, load_controller
+
+_CACHE: dict[tuple, Any] = {}
+
+
+def forecaster(spec: str) -> Forecaster:
+    """The forecaster ``spec`` with K = 20 (seed 0), loaded once per process."""
+    key = ("forecaster", spec)
+    if key not in _CACHE:
+        _CACHE[key] = load_forecaster(spec, k=BENCHMARK_K, seed=0)
+    return _CACHE[key]
+
+
+def controller(spec: str, options: tuple[tuple[str, Any], ...] = ()) -> Controller:
+    """The controller ``spec`` with ``options``, built once per process (the MPC's CasADi problem with it)."""
+    key = ("controller", spec, options)
+    if key not in _CACHE:
+        _CACHE[key] = load_controller(spec, **dict(options))
+    return _CACHE[key]
+
+
+def forecaster_checkpoint(spec: str) -> str:
+    """The checkpoint id recorded with every episode of this forecaster."""
+    return checkpoint_id(forecaster(spec))
+
+
+def check_names(forecasters: list[str], controllers: list[str] | None = None) -> None:
+    """Unknown names fail before anything runs, listing the valid ones."""
+    known = available_forecasters()
+    for n in forecasters:
+        if n not in known and ":" not in n:
+            raise ValueError(f"unknown forecaster {n!r}; registered: {', '.join(known)} (or package.module:ClassName)")
+    for c in controllers or []:
+        if c not in CONTROLLERS and ":" not in c:
+            raise ValueError(f"unknown controller {c!r}; registered: {', '.join(sorted(CONTROLLERS))} (or package.module:ClassName)")
+
+
+def default_forecasters(scenarios) -> tuple[str, ...]:
+    """static, cv, cv-noise, p2t when its weights load, and oracle where logged futures exist (not synthetic crowds)."""
+    names = ["static", "cv", "cv-noise"]
+    try:
+        forecaster("p2t")
+        names.append("p2t")
+    except Exception as exc:  # noqa: BLE001 - the comparison still runs with the others
+        print(f"p2t left out of the default forecasters: {exc}", file=sys.stderr)
+    if all(s.agent_source != "synthetic" for s in scenarios):
+        names.append("oracle")
+    return tuple(names)

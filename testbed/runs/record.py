@@ -1,0 +1,163 @@
+"""``EpisodeRecord``: everything recorded in one closed-loop episode.
+
+Metrics are pure functions of this record (testbed/runs/metrics.py), so ``testbed report``
+recomputes every figure offline. The record has two parts:
+
+* the JSON line in ``episodes.jsonl`` (readable, one per episode): robot states, commands,
+  distances, contacts, timings, in-episode forecast errors, metadata;
+* a compact NPZ sidecar (``arrays/<digest>.npz``, float32, compressed) with what would make the
+  JSON line large: the agents within 20 m of the robot at every step (ids, classes, radii,
+  positions) and the issued forecasts (their 3 most probable modes by default). NPZ because it
+  is numpy's own format (no extra dependency), loads one episode at a time, and a 180-step
+  episode with 30 nearby agents is ~20-60 kB instead of ~0.5 MB of JSON.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from testbed.world.contacts import Contact
+
+ARRAYS_DIR = "arrays"
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One episode.
+
+    Attributes:
+        key: unique episode key (scenario file/name, forecaster, controller, seed).
+        meta: scenario fields, forecaster and controller names, versions, checkpoint ids.
+        status: ``ok`` or ``failed``; reason: the failure message ('' when ok).
+        dt_s, goal, goal_tolerance_m, robot_radius_m, duration_s: episode constants.
+        times_s: [T+1] times of the recorded robot states.
+        robot: [T+1][5] x, y, θ, v, ω after each step (row 0 = start).
+        commands: [T][2] commands applied (after clipping); requested: [T][2] as asked; clipped: [T] bools.
+        min_dist_agents_m / min_dist_obstacles_m: [T+1] surface distance to the nearest agent / obstacle.
+        contacts: every contact (onset facts and end time).
+        controller_ms: [T] wall time of each ``act`` call.
+        fallback_steps, solver_failures, infeasible_steps: the controller's failure counts (ReportsStats).
+        forecaster_ms: wall time of each forecast; forecast_min_ade_m / forecast_min_fde_m: per forecast-agent
+            pair with a complete simulated future (K modes, minimised independently).
+        terminated: reached the goal; truncated: hit the time limit.
+        arrays_file: the NPZ sidecar, relative to the run folder (None: not written).
+        arrays: the sidecar's arrays in memory (not in the JSON line; see ``load_arrays``).
+        run_dir: the run folder it was read from (not in the JSON line), where ``arrays_file`` lies.
+    """
+
+    key: str
+    meta: dict[str, Any]
+    status: str
+    reason: str = ""
+    dt_s: float = 0.1
+    goal: tuple[float, float] = (0.0, 0.0)
+    goal_tolerance_m: float = 0.5
+    robot_radius_m: float = 0.3
+    duration_s: float = 0.0
+    times_s: list[float] = field(default_factory=list)
+    robot: list[list[float]] = field(default_factory=list)
+    commands: list[list[float]] = field(default_factory=list)
+    requested: list[list[float]] = field(default_factory=list)
+    clipped: list[bool] = field(default_factory=list)
+    min_dist_agents_m: list[float] = field(default_factory=list)
+    min_dist_obstacles_m: list[float] = field(default_factory=list)
+    contacts: list[Contact] = field(default_factory=list)
+    controller_ms: list[float] = field(default_factory=list)
+    fallback_steps: int = 0
+    solver_failures: int = 0
+    infeasible_steps: int = 0
+    forecaster_ms: list[float] = field(default_factory=list)
+    forecast_min_ade_m: list[float] = field(default_factory=list)
+    forecast_min_fde_m: list[float] = field(default_factory=list)
+    terminated: bool = False
+    truncated: bool = False
+    arrays_file: str | None = None
+    arrays: dict[str, np.ndarray] | None = field(default=None, compare=False, repr=False)
+    run_dir: str | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def robot_array(self) -> np.ndarray:
+        return np.asarray(self.robot, dtype=float).reshape(-1, 5)
+
+    def to_json(self) -> dict[str, Any]:
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("arrays", "run_dir")}
+        d["contacts"] = [c.to_dict() for c in self.contacts]
+        return _finite(d)
+
+    @staticmethod
+    def from_json(d: dict[str, Any]) -> "EpisodeRecord":
+        d = dict(d)
+        d["contacts"] = [Contact(**_contact_fields(c)) for c in d.get("contacts", [])]
+        d["goal"] = tuple(d.get("goal", (0.0, 0.0)))
+        for name in ("min_dist_agents_m", "min_dist_obstacles_m"):
+            d[name] = [float("inf") if v is None else v for v in d.get(name, [])]
+        known = {f.name for f in fields(EpisodeRecord)}
+        return EpisodeRecord(**{k: v for k, v in d.items() if k in known})
+
+
+def _contact_fields(c: dict[str, Any]) -> dict[str, Any]:
+    known = {f.name for f in fields(Contact)}
+    return {k: v for k, v in c.items() if k in known}
+
+
+def arrays_name(key: str) -> str:
+    """Sidecar file of an episode key (a digest: keys hold slashes and colons)."""
+    return f"{ARRAYS_DIR}/{hashlib.sha256(key.encode()).hexdigest()[:20]}.npz"
+
+
+def write_arrays(run_dir: Path, rec: EpisodeRecord) -> EpisodeRecord:
+    """Write the record's arrays (atomically: temp file, then rename) and return it with ``arrays_file`` set."""
+    if not rec.arrays:
+        return rec
+    name = arrays_name(rec.key)
+    path = Path(run_dir) / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **rec.arrays)
+    tmp.replace(path)
+
+
+    return replace(rec, arrays_file=name)
+
+
+def load_arrays(rec: EpisodeRecord, run_dir: str | Path | None = None) -> dict[str, np.ndarray]:
+    """The record's per-agent and per-forecast arrays: in memory, or read from its sidecar in ``run_dir``
+    (default: the folder the record was read from)."""
+    if rec.arrays is not None:
+        return rec.arrays
+    run_dir = run_dir if run_dir is not None else rec.run_dir
+    if rec.arrays_file is None or run_dir is None:
+        raise FileNotFoundError(f"episode {rec.key!r} has no arrays (written without a run folder, or failed)")
+    path = Path(run_dir) / rec.arrays_file
+    if not path.is_file():
+        raise FileNotFoundError(f"episode {rec.key!r}: its arrays file {path} is missing")
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no inf/NaN: write them as null (distances read back as inf)."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (np.floating,)):
+        return _finite(float(obj))
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+__all__ = ["ARRAYS_DIR", "Contact", "EpisodeRecord", "arrays_name", "load_arrays", "write_arrays"]
