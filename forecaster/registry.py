@@ -98,9 +98,15 @@ def load_forecaster(spec: str, k: int | None = None, seed: int | None = None, **
         raise ValueError(f"unknown forecaster {spec!r}; registered names: {', '.join(sorted(_REGISTRY))}, "
                          "or give an import path 'package.module:ClassName'")
     offered = {**{n: v for n, v in (("k", k), ("seed", seed)) if v is not None}}
-    obj = factory(**_accepted(factory, offered), **options)
-    if not callable(getattr(obj, "predict", None)):
-        raise ValueError(f"forecaster {spec!r}: object of type {type(obj).__name__} has no predict() method")
+    return checked_plugin(factory(**_accepted(factory, offered), **options), spec, "forecaster", ("predict",))
+
+
+def checked_plugin(obj: Any, spec: str, kind: str, methods: tuple[str, ...]) -> Any:
+    """``obj`` if it has the protocol's methods (ValueError naming the missing ones), named ``spec`` if unnamed."""
+    missing = [m for m in methods if not callable(getattr(obj, m, None))]
+    if missing:
+        raise ValueError(f"{kind} {spec!r}: object of type {type(obj).__name__} does not implement the {kind} protocol "
+                         f"(missing {', '.join(f'{m}()' for m in missing)})")
     if not getattr(obj, "name", None):
         try:
             obj.name = spec

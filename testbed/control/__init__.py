@@ -38,7 +38,7 @@ def load_controller(name_or_path: str, **options: Any) -> Controller:
         ValueError: unknown name (the message lists the valid ones), a module that cannot be imported
             (naming it), unknown option or an option out of range.
     """
-    from forecaster.registry import import_object
+    from forecaster.registry import checked_plugin, import_object
 
     valid = f"valid names: {sorted(CONTROLLERS)} or an import path 'package.module:ClassName'"
     if not isinstance(name_or_path, str) or not name_or_path:
@@ -47,13 +47,4 @@ def load_controller(name_or_path: str, **options: Any) -> Controller:
         return CONTROLLERS[name_or_path](**options)
     if ":" not in name_or_path:
         raise ValueError(f"unknown controller {name_or_path!r}; {valid}")
-    controller = import_object(name_or_path, "controller")(**options)
-    missing = [m for m in ("reset", "act") if not callable(getattr(controller, m, None))]
-    if missing:
-        raise ValueError(f"controller {name_or_path!r} does not implement the Controller protocol (missing {missing})")
-    if not getattr(controller, "name", None):
-        try:
-            controller.name = name_or_path
-        except AttributeError:
-            pass
-    return controller
+    return checked_plugin(import_object(name_or_path, "controller")(**options), name_or_path, "controller", ("reset", "act"))

@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+from testbed.options import check_ranges, from_options
+
 SOLVERS = ("fatrop", "ipopt")
 
 
@@ -132,13 +134,7 @@ class MPCOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"MPCOptions.{name} must be an int, got {value!r}")
-        for name, (lo, hi, lo_open) in _RANGES.items():
-            value = getattr(self, name)
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)
-            ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
-            if not ok:
-                bracket = "(" if lo_open else "["
-                raise ValueError(f"MPCOptions.{name} = {value!r} is out of range; valid: {bracket}{lo}, {hi}]")
+        check_ranges(self, _RANGES)
         if self.solver not in SOLVERS:
             raise ValueError(f"MPCOptions.solver = {self.solver!r} is out of range; valid: {SOLVERS}")
         if self.fallback_solver not in SOLVERS + ("none",):
@@ -151,8 +147,4 @@ class MPCOptions:
     @classmethod
     def from_dict(cls, options: dict[str, Any]) -> "MPCOptions":
         """Build from keyword options; an unknown key is a ValueError listing the valid ones."""
-        valid = [f.name for f in fields(cls)]
-        unknown = sorted(set(options) - set(valid))
-        if unknown:
-            raise ValueError(f"unknown MPC option(s) {unknown}; valid options: {valid}")
-        return cls(**options)
+        return from_options(cls, options, "MPC")

@@ -7,7 +7,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from testbed.control.base import ControlObservation, Forecast, ControllerStats
+from testbed.control.base import ControlObservation, ControllerStats, Forecast
+from testbed.options import check_ranges, from_options
 from testbed.scenario.spec import RobotLimits
 
 if TYPE_CHECKING:
@@ -35,20 +36,12 @@ class StraightOptions:
 
     def __post_init__(self) -> None:
         # field -> (lo, hi, lo_open)
-        for name, (lo, hi, lo_open) in {"speed_mps": (0.0, 5.0, True), "stop_radius_m": (0.0, 10.0, False),
-                                        "heading_gain": (0.0, 20.0, True), "slow_radius_m": (0.0, 10.0, True)}.items():  # fmt: skip
-            value = getattr(self, name)
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and (value > lo if lo_open else value >= lo) and value <= hi
-            if not ok:
-                raise ValueError(f"StraightOptions.{name} = {value!r} is out of range; valid: {'(' if lo_open else '['}{lo}, {hi}]")
+        check_ranges(self, {"speed_mps": (0.0, 5.0, True), "stop_radius_m": (0.0, 10.0, False),
+                            "heading_gain": (0.0, 20.0, True), "slow_radius_m": (0.0, 10.0, True)})
 
     @classmethod
     def from_dict(cls, options: dict[str, Any]) -> "StraightOptions":
-        valid = [f.name for f in fields(cls)]
-        unknown = sorted(set(options) - set(valid))
-        if unknown:
-            raise ValueError(f"unknown straight option(s) {unknown}; valid options: {valid}")
-        return cls(**options)
+        return from_options(cls, options, "straight")
 
 
 class StraightController:

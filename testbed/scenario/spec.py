@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from testbed.options import check_positive
+
 AGENT_SOURCES = ("annotations", "trajnet", "synthetic")
 CROWD_MODES = ("replay", "reactive")
 
@@ -30,9 +32,7 @@ class RobotLimits:
     alpha_max_radps2: float = 4.0
 
     def __post_init__(self) -> None:
-        for name in ("radius_m", "v_max_mps", "omega_max_radps", "accel_max_mps2", "alpha_max_radps2"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"RobotLimits.{name} must be > 0, got {getattr(self, name)}")
+        check_positive(self, ("radius_m", "v_max_mps", "omega_max_radps", "accel_max_mps2", "alpha_max_radps2"))
         if not self.v_min_mps <= self.v_max_mps:
             raise ValueError(f"RobotLimits.v_min_mps must be <= v_max_mps={self.v_max_mps}, got {self.v_min_mps}")
 

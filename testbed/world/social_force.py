@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from testbed.options import check_positive
 from testbed.scenario.spec import SyntheticCrowd
 
 
@@ -57,9 +58,7 @@ class SocialForceParams:
     max_speed_factor: float = 1.3
 
     def __post_init__(self) -> None:
-        for name in ("tau_s", "gamma", "max_speed_factor"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"SocialForceParams.{name} must be > 0, got {getattr(self, name)}")
+        check_positive(self, ("tau_s", "gamma", "max_speed_factor"))
 
 
 def interaction(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, other_pos: np.ndarray, other_vel: np.ndarray,
