@@ -16,6 +16,7 @@ than 2 observed points fall back to ``cv-noise`` (which spreads K samples around
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,8 @@ import torch
 from forecaster.api import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS, Prediction, SceneContext
 from forecaster.checkpoint import load_checked
 from forecaster.models.baselines import ConstantVelocityNoise, fit_velocity
-from forecaster.models.p2t.dataset import CHANNELS, MAX_PATH, GridData, agent_frames, build_grid_data
+from forecaster.models.p2t.dataset import CHANNELS, MAX_PATH, GridData, agent_frames, extract_crops
+from forecaster.models.p2t.fast import FastDecoder, FastPlanner, RasterCache, decode_plans
 from forecaster.models.p2t.generator import GeneratorConfig, TrajectoryGenerator, waypoints_from_paths
 from forecaster.models.p2t.grid import local_to_world, rotation, world_to_local
 from forecaster.models.p2t.kmeans import kmeans
@@ -34,6 +36,7 @@ from forecaster.models.p2t.train import WEIGHTS_DIR
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "p2t_generator.pt"
 NEUTRAL_METERS_PER_PIXEL = 0.037  # typical SDD scale, used only when no scene is given
 NEUTRAL_GREY = 128
+VI_TOL = 1e-3  # per-row early stop of soft value iteration (max |V_t - V_t-1|); see mdp.soft_value_iteration
 
 
 def load_generator(path: str | Path = DEFAULT_WEIGHTS) -> tuple[TrajectoryGenerator, PlannerModels, dict]:
@@ -79,18 +82,25 @@ class P2TForecaster:
     needs_scene = True
 
     def __init__(self, k: int = 20, seed: int = 0, rollouts: int = 200, goals: int = 20, kmeans_iters: int = 5,
-                 noise_scale: float = 1.0, weights: str | Path | None = None, chunk: int = 64):
+                 noise_scale: float = 1.0, weights: str | Path | None = None, chunk: int = 64,
+                 num_threads: int | None = 1, vi_tol: float | None = VI_TOL, legacy: bool = False):
         if k < 1 or rollouts < k or goals < 1:
             raise ValueError(f"p2t: need k >= 1, rollouts >= k and goals >= 1 (got k={k}, rollouts={rollouts}, goals={goals})")
+        if num_threads is not None and num_threads < 1:
+            raise ValueError(f"p2t: num_threads must be >= 1 or None, got {num_threads}")
         self.k, self.seed, self.rollouts, self.goals = k, seed, rollouts, min(goals, rollouts)
         self.kmeans_iters, self.noise_scale, self.chunk = kmeans_iters, noise_scale, chunk
+        self.num_threads, self.vi_tol, self.legacy = num_threads, vi_tol, legacy
         self.checkpoint_path = str(Path(weights) if weights else DEFAULT_WEIGHTS)
         self.generator, self.planner, self._ckpt = load_generator(self.checkpoint_path)
         self.grid = self.planner.grid
         self._fallback = ConstantVelocityNoise(k=k, seed=seed)
+        self._fast_planner = FastPlanner(self.planner)
+        self._decoder = FastDecoder(self.generator)
+        self._rasters = RasterCache()
         # what determines the output besides the weights (testbed result caching hashes it)
         self.params = {"k": k, "seed": seed, "rollouts": rollouts, "goals": self.goals, "kmeans_iters": kmeans_iters,
-                       "noise_scale": noise_scale}
+                       "noise_scale": noise_scale, "vi_tol": vi_tol, **({"legacy": True} if legacy else {})}
 
     # -- scene + history -> grid data -------------------------------------------------------------
     def grid_data(self, history_m: np.ndarray, scene: SceneContext | None) -> tuple[GridData, float]:
@@ -100,36 +110,43 @@ class P2TForecaster:
         n = len(hist_px)
         if scene is None or scene.image is None:
             return neutral_grid_data(hist_px, mpp, self.grid), mpp
-        sid = scene.scene_id
-        gd = build_grid_data(hist_px, None, np.full(n, mpp), np.array([sid] * n), np.arange(n),
-                             {sid: (scene.image, scene.walkable, scene.semantic)}, self.grid)
+        # as build_grid_data, but the crops come from cached scene rasters (build_grid_data resizes the
+        # whole scene image on every call)
+        gd = neutral_grid_data(hist_px, mpp, self.grid)
+        gd.scene_id = np.array([scene.scene_id] * n)
+        rasters = self._rasters.get(scene, float(gd.cell_px[0]) / self.grid.crop_per_cell) if n else None
+        gd.crops = extract_crops(rasters, gd.origin_px, gd.heading, self.grid.crop_size) if n else gd.crops
         return gd, mpp
 
     # -- the model --------------------------------------------------------------------------------
-    @torch.no_grad()
-    def sample_candidates(self, gd: GridData, cv_cells: np.ndarray, gen: torch.Generator) -> torch.Tensor:
-        """Decoded roll-outs [N, rollouts, 12, 2] (cells, agent frame)."""
+    @torch.inference_mode()
+    def sample_candidates(self, gd: GridData, cv_cells: np.ndarray, gen: torch.Generator, uniform: bool = False) -> torch.Tensor:
+        """Decoded roll-outs [N, rollouts, 12, 2] (cells, agent frame); ``uniform``: all crops are the same."""
         per_goal = -(-self.rollouts // self.goals)
         m = self.rollouts
         out = []
-        size = self.grid.size
+        # chunks of agents, drawing random numbers in the same order as the legacy path (same output)
         for s in range(0, len(gd), self.chunk):
-            sub = gd.select(np.arange(s, min(s + self.chunk, len(gd))))
-            plans = self.planner.plan(sub, self.goals, per_goal, gen, chunk=self.chunk)
-            paths = plans.paths[:, :m]
-            b = len(sub)
-            agent = torch.arange(b).repeat_interleave(m)
-            xy, f, mask = waypoints_from_paths(paths.reshape(b * m, -1), plans.feats, agent, size)
-            z = torch.randn((b * m, self.generator.cfg.noise), generator=gen) * self.noise_scale
-            traj, _ = self.generator(torch.from_numpy(sub.hist), torch.from_numpy(cv_cells[s:s + b]).float(), agent,
-                                     xy, f, mask, z)
-            out.append(traj.view(b, m, HORIZON_STEPS, 2))
+            e = min(s + self.chunk, len(gd))
+            crops, hist = torch.from_numpy(gd.crops[s:e]), torch.from_numpy(gd.hist[s:e])
+            feats, paths = self._fast_planner.plan(crops, hist, uniform, self.goals, per_goal, gen, self.vi_tol)
+            paths = paths[:, :m]
+            z = torch.randn((len(crops) * m, self.generator.cfg.noise), generator=gen) * self.noise_scale
+            out.append(decode_plans(self._decoder, gd.hist[s:e], cv_cells[s:e], feats, paths, self.grid.size, z))
         return torch.cat(out) if out else torch.zeros((0, m, HORIZON_STEPS, 2))
 
     def predict(self, history: np.ndarray, scene: SceneContext | None) -> Prediction:
         h = np.asarray(history, dtype=float)
         if h.ndim != 3 or h.shape[1:] != (HISTORY_STEPS, 2):
             raise ValueError(f"history must be [N, {HISTORY_STEPS}, 2] metres, got shape {h.shape}")
+        with torch_threads(self.num_threads):
+            if self.legacy:
+                from forecaster.models.p2t.legacy import legacy_predict
+
+                return legacy_predict(self, h, scene)
+            return self._predict(h, scene)
+
+    def _predict(self, h: np.ndarray, scene: SceneContext | None) -> Prediction:
         n = len(h)
         traj = np.zeros((n, self.k, HORIZON_STEPS, 2))
         prob = np.full((n, self.k), 1.0 / self.k)
@@ -147,10 +164,29 @@ class P2TForecaster:
         v = fit_velocity(hm, 4) / mpp
         rot = rotation(gd.heading)
         v_local = np.einsum("nji,nj->ni", rot, v) / cell_px[:, None] * FORECAST_DT_S
-        cand = self.sample_candidates(gd, v_local, gen)
-        c, p, _ = kmeans(cand.flatten(2).double(), torch.ones(cand.shape[:2], dtype=torch.float64), self.k, self.kmeans_iters)
+        uniform = scene is None or scene.image is None
+        with torch.inference_mode():
+            cand = self.sample_candidates(gd, v_local, gen, uniform)
+            c, p, _ = kmeans(cand.flatten(2).double(), torch.ones(cand.shape[:2], dtype=torch.float64), self.k, self.kmeans_iters)
         modes = c.view(len(hm), self.k, HORIZON_STEPS, 2).numpy() * cell_px[:, None, None, None]
         world_px = local_to_world(modes, gd.origin_px, gd.heading)
         traj[ok] = world_px * mpp
         prob[ok] = p.numpy()
         return Prediction(traj, prob)
+
+
+@contextmanager
+def torch_threads(n: int | None):
+    """Run the block with ``n`` torch intra-op threads (None: leave the setting alone).
+
+    ``torch.set_num_threads`` is process-global: the previous value is restored on exit, and any
+    other thread of the process running torch meanwhile also sees ``n``."""
+    if n is None or torch.get_num_threads() == n:
+        yield
+        return
+    prev = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(prev)

@@ -62,11 +62,19 @@ def _lse4(buf: torch.Tensor) -> torch.Tensor:
     return acc.log_().add_(m)
 
 
-def soft_value_iteration(reward: torch.Tensor, goal: torch.Tensor, steps: int = VI_STEPS, gamma: float = GAMMA) -> Policy:
+def soft_value_iteration(reward: torch.Tensor, goal: torch.Tensor, steps: int = VI_STEPS, gamma: float = GAMMA,
+                         tol: float | None = None) -> Policy:
     """Soft VI for rewards [B, H, W] (<= 0 recommended) and flat goal cells [B]; no gradient.
 
     The 5-way logsumexp is split into the 4 moves (shifted views of one padded buffer) and the
     ``end`` term, which only exists in the goal cell: ``V(g) = r(g) + logaddexp(LSE_moves(g), 0)``.
+
+    ``tol`` (early stop, per row): a row stops iterating once every cell is reachable (finite V)
+    and ``max_s |V_t(s) - V_{t-1}(s)| < tol``; its policy is then built from ``V_t``. Converged
+    rows are dropped from the batch, so the work shrinks as rows converge. V_t grows
+    monotonically in t, so a stopped row's values are below the ``steps``-iteration ones by at
+    most ``(steps - t) * tol`` (less where the increments still shrink). ``tol=None`` runs all
+    ``steps`` iterations (training, and the reference the early stop is tested against).
     """
     with torch.no_grad():
         r = reward.detach()
@@ -76,12 +84,15 @@ def soft_value_iteration(reward: torch.Tensor, goal: torch.Tensor, steps: int = 
         buf = torch.full((b, h + 2, w + 2), NEG, dtype=r.dtype, device=r.device)
         inner = buf[:, 1:-1, 1:-1]
         v = torch.full_like(r, NEG)
-        for _ in range(steps):
-            inner.copy_(v).mul_(gamma)
-            lse = _lse4(buf).view(b, h * w)
-            lse[rows, goal] = torch.logaddexp(lse[rows, goal], torch.zeros((), dtype=r.dtype))
-            v = lse.view(b, h, w).add_(r)
-            v.masked_fill_(v < NEG / 2, NEG)  # still unreachable: keep -inf
+        if tol is None:
+            for _ in range(steps):
+                inner.copy_(v).mul_(gamma)
+                lse = _lse4(buf).view(b, h * w)
+                lse[rows, goal] = torch.logaddexp(lse[rows, goal], torch.zeros((), dtype=r.dtype))
+                v = lse.view(b, h, w).add_(r)
+                v.masked_fill_(v < NEG / 2, NEG)  # still unreachable: keep -inf
+        else:
+            v = _early_stopped_values(r, goal, steps, gamma, tol)
         inner.copy_(v).mul_(gamma)
         q = r[:, None] + torch.cat((torch.stack((buf[:, :-2, 1:-1], buf[:, 2:, 1:-1], buf[:, 1:-1, :-2], buf[:, 1:-1, 2:]), 1),
                                     _end_term(r.shape, goal, r.dtype, r.device)), dim=1)
@@ -90,6 +101,42 @@ def soft_value_iteration(reward: torch.Tensor, goal: torch.Tensor, steps: int = 
         log_pi = torch.where(q <= NEG / 2, torch.full_like(q, NEG), log_pi)
         log_pi = log_pi - torch.logsumexp(log_pi, dim=1, keepdim=True)
     return Policy(log_pi, v, goal)
+
+
+def _early_stopped_values(r: torch.Tensor, goal: torch.Tensor, steps: int, gamma: float, tol: float) -> torch.Tensor:
+    """Soft values [B, H, W] with the per-row early stop of :func:`soft_value_iteration` (``tol``)."""
+    b, h, w = r.shape
+    out = torch.full_like(r, NEG)
+    active = torch.arange(b, device=r.device)
+    ra, ga = r, goal
+    buf = torch.full((b, h + 2, w + 2), NEG, dtype=r.dtype, device=r.device)
+    v = torch.full_like(r, NEG)
+    zero = torch.zeros((), dtype=r.dtype)
+    first_check, t = (h - 1) // 2 + (w - 1) // 2 + 1, 0
+    for _ in range(steps):
+        n = len(active)
+        inner = buf[:, 1:-1, 1:-1]
+        inner.copy_(v).mul_(gamma)
+        lse = _lse4(buf).view(n, h * w)
+        rows = torch.arange(n, device=r.device)
+        lse[rows, ga] = torch.logaddexp(lse[rows, ga], zero)
+        v_new = lse.view(n, h, w).add_(ra)
+        v_new.masked_fill_(v_new < NEG / 2, NEG)
+        t += 1
+        # every cell is reachable only after >= (h-1)/2 + (w-1)/2 + 1 iterations; then check every other one
+        if t < first_check or (t - first_check) % 2:
+            v = v_new
+            continue
+        done = (v_new > NEG / 2).flatten(1).all(1) & ((v_new - v).flatten(1).abs().amax(1) < tol)
+        v = v_new
+        if bool(done.any()):
+            out[active[done]] = v[done]
+            keep = ~done
+            active, ra, ga, v, buf = active[keep], ra[keep], ga[keep], v[keep], buf[keep]
+            if len(active) == 0:
+                return out
+    out[active] = v
+    return out
 
 
 def _propagate(d: torch.Tensor, pi: torch.Tensor) -> torch.Tensor:
@@ -184,3 +231,4 @@ def rollout(policy: Policy, start: torch.Tensor, samples: int, max_len: int = VI
             alive = alive & (a != END)
             cur = torch.where(alive, cur + step[a], cur)
     return out
+

@@ -1,0 +1,259 @@
+"""The ``p2t`` inference fast path (issue 15): the same model and the same random draws as the
+frozen pre-speed-up path in :mod:`forecaster.models.p2t.legacy`, computed with less work.
+
+What changed against the legacy path, and why the output does not (see the tests in
+tests/forecaster/test_p2t_fast.py):
+
+* Scene rasters (the scene image, walkable mask and labels downscaled to crop resolution) are
+  cached per scene context instead of being resized on every call (:class:`RasterCache`).
+* Both scene FCNs (goal: ``both`` features, reward: ``seg``) run on one shared network input in
+  channels-last layout (oneDNN's fast path: ~3x on the 100 x 100 crops, max-pooling ~7x); the
+  per-cell features of the generator reuse the same input. Without a scene every crop is the same
+  neutral crop, so the scene branches run once and are broadcast.
+* Soft value iteration runs once per distinct (agent, goal), as before, optionally with the
+  per-row early stop of :func:`~forecaster.models.p2t.mdp.soft_value_iteration` (``vi_tol``).
+  Roll-outs read a [distinct rows x cells x 5] probability table instead of copying the policy
+  per sampled goal, and stop doing work once every path has ended (the random draws of the
+  remaining steps are still made, so the noise z that follows is the same).
+* Way-points are encoded once per distinct (agent, path): most of the 200 roll-outs of an agent
+  repeat a few paths (on coupa_0, 310 distinct of 4000).
+* The decoder is the same GRU cell and attention, rearranged: the constant parts of the GRU input
+  (CV velocity, z) are projected once; attention context enters the GRU and output layers through
+  per-way-point projections precomputed on the distinct paths (``sum_j alpha_j (W enc_j)`` instead
+  of ``W sum_j alpha_j enc_j``); h is projected for the GRU, the next attention query and the
+  output in one matrix product; and roll-outs are grouped by path length, so attention runs over
+  each group's own longest path (paths of one cell, the standing agents, need none: alpha = 1).
+* Everything runs under ``torch.inference_mode``; there is no Python loop over agents.
+
+Floating-point sums are associated differently, so trajectories agree with the legacy path to
+~1e-5 cells, not bit for bit.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections import OrderedDict
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from forecaster.api import HORIZON_STEPS
+from forecaster.models.p2t.dataset import SceneRasters, scene_rasters
+from forecaster.models.p2t.encoders import YNET_LABELS
+from forecaster.models.p2t.generator import MAX_WAYPOINTS, TrajectoryGenerator, waypoints_from_paths
+from forecaster.models.p2t.goal import sample_goals
+from forecaster.models.p2t.mdp import END, N_ACTIONS, soft_value_iteration
+from forecaster.models.p2t.plans import PlannerModels
+
+LENGTH_GROUPS = (1, 4, 8, 16, MAX_WAYPOINTS)  # roll-outs are decoded in groups of paths up to these lengths
+
+
+class RasterCache:
+    """Scene rasters at crop resolution, per (scene id, image object, cell size); a few scenes kept.
+
+    Keyed by the identity of the arrays in the :class:`SceneContext` (a context is immutable and
+    the closed loop passes the same one every step); a new image array gives a new entry."""
+
+    def __init__(self, size: int = 4):
+        self.size = size
+        self._d: OrderedDict = OrderedDict()
+
+    def get(self, scene, px_per_crop: float) -> SceneRasters:
+        key = (scene.scene_id, id(scene.image), id(scene.walkable), id(scene.semantic), scene.image.shape, px_per_crop)
+        hit = self._d.get(key)
+        if hit is not None and hit[0] is scene.image:
+            self._d.move_to_end(key)
+            return hit[1]
+        r = scene_rasters(scene.image, scene.walkable, scene.semantic, px_per_crop)
+        self._d[key] = (scene.image, r)
+        while len(self._d) > self.size:
+            self._d.popitem(last=False)
+        return r
+
+
+def scene_input_both(crops: torch.Tensor) -> torch.Tensor:
+    """``scene_input(crops, "both")`` (rgb, walkable, Y-Net one-hot, inside), channels-last float32."""
+    x = crops.permute(0, 2, 3, 1).float()  # [B, S, S, 6]
+    inside = x[..., 5:6] / 255.0
+    rgb = (x[..., :3] / 255.0 - 0.45) / 0.25 * inside
+    walk = x[..., 3:4] / 255.0
+    onehot = F.one_hot(crops[:, 4].long(), 8)[..., 1:YNET_LABELS + 1].float()
+    return torch.cat((rgb, walk, onehot, inside), -1).permute(0, 3, 1, 2)  # NCHW view of NHWC memory
+
+
+class FastPlanner:
+    """Inference copies of the goal and reward models (channels-last scene FCNs) + batched planning."""
+
+    def __init__(self, planner: PlannerModels):
+        self.planner, self.grid = planner, planner.grid
+        self.goal, self.reward = planner.goal_model, planner.reward_model
+        for m in (self.goal, self.reward):
+            if m.features not in ("both", "seg"):
+                raise ValueError(f"p2t fast path: scene features {m.features!r} not supported")
+        self.goal_fcn = copy.deepcopy(self.goal.scene.net).eval().to(memory_format=torch.channels_last)
+        self.reward_fcn = copy.deepcopy(self.reward.scene.net).eval().to(memory_format=torch.channels_last)
+
+    def _fcn(self, fcn, x: torch.Tensor, features: str) -> torch.Tensor:
+        if features == "seg":
+            x = x[:, 3:]
+        return fcn(x.contiguous(memory_format=torch.channels_last))[:, 0]
+
+    def features(self, crops: torch.Tensor, hist: torch.Tensor, uniform: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(cell features [B, F, s, s], goal log-probabilities [B, s*s], reward [B, s, s]); ``uniform``:
+        all crops are the same (no scene), so the scene branches run on the first only."""
+        b = len(crops)
+        x = scene_input_both(crops[:1] if uniform else crops)
+        sg = self._fcn(self.goal_fcn, x, self.goal.features)
+        sr = self._fcn(self.reward_fcn, x, self.reward.features)
+        pooled = F.avg_pool2d(x, self.grid.crop_per_cell).contiguous()
+        if uniform:
+            sg, sr, pooled = sg.expand(b, -1, -1), sr.expand(b, -1, -1), pooled.expand(b, -1, -1, -1)
+        logp = torch.log_softmax((sg + self.goal.motion(hist)).flatten(1), dim=1)
+        reward = F.logsigmoid(sr + self.reward.motion(hist))
+        size = self.grid.size
+        lp = (logp.view(b, 1, size, size) + np.log(size * size)) / 5.0
+        return torch.cat((pooled, reward[:, None].float(), lp.float()), 1), logp, reward
+
+    def plan(self, crops: torch.Tensor, hist: torch.Tensor, uniform: bool, goals: int, per_goal: int,
+             gen: torch.Generator, vi_tol: float | None, max_len: int = MAX_WAYPOINTS) -> tuple[torch.Tensor, torch.Tensor]:
+        """(cell features [B, F, s, s], paths [B, goals * per_goal, max_len]); same random draws as legacy."""
+        b, size = len(crops), self.grid.size
+        cells = size * size
+        feats, logp, reward = self.features(crops, hist, uniform)
+        g = sample_goals(logp, goals, gen)
+        pair = (torch.arange(b)[:, None] * cells + g).reshape(-1)
+        uniq, inv = torch.unique(pair, return_inverse=True)
+        pol = soft_value_iteration(reward[uniq // cells], uniq % cells, tol=vi_tol)
+        table = pol.log_pi.exp().flatten(2).transpose(1, 2).reshape(-1, N_ACTIONS)  # [U * cells, 5]
+        paths = rollout_table(table, inv, cells, size, self.grid.centre_index, per_goal, max_len, gen)
+        return feats, paths.view(b, goals * per_goal, max_len)
+
+
+def rollout_table(table: torch.Tensor, inv: torch.Tensor, cells: int, size: int, start: int, samples: int,
+                  max_len: int, gen: torch.Generator) -> torch.Tensor:
+    """Roll-outs [R, samples, max_len] of rows ``inv`` [R] of a policy table [U * cells, 5]; the same
+    draws as :func:`~forecaster.models.p2t.mdp.rollout` on the per-row policies."""
+    n = len(inv) * samples
+    base = inv.repeat_interleave(samples) * cells
+    cur = torch.full((n,), start, dtype=torch.long)
+    alive = torch.ones(n, dtype=torch.bool)
+    out = torch.full((n, max_len), -1, dtype=torch.long)
+    step = torch.tensor([-size, size, -1, 1, 0])
+    dummy = None
+    for t in range(max_len):
+        if dummy is not None:  # every path has ended: only keep the random stream in step
+            torch.multinomial(dummy, 1, generator=gen)
+            continue
+        out[:, t] = torch.where(alive, cur, -1)
+        probs = table.index_select(0, base + cur)
+        a = torch.multinomial(probs, 1, generator=gen)[:, 0]
+        alive &= a != END
+        cur = torch.where(alive, cur + step[a], cur)
+        if not bool(alive.any()):
+            dummy = torch.full((n, N_ACTIONS), 1.0 / N_ACTIONS)
+    return out.view(len(inv), samples, max_len)
+
+
+class FastDecoder:
+    """:meth:`TrajectoryGenerator.forward` for many roll-outs that share few distinct paths (inference only)."""
+
+    def __init__(self, gen: TrajectoryGenerator):
+        self.g = gen
+        c = gen.cfg
+        self.h, self.w2, self.a = c.hidden, 2 * c.wp_hidden, c.attn
+        wih = gen.dec.weight_ih.detach()  # [3h, 2 + 2 + 2w + noise]: cur, cv, ctx, z
+        self.w_cur, self.w_cv = wih[:, 0:2].T.contiguous(), wih[:, 2:4]
+        self.w_ctx, self.w_z = wih[:, 4:4 + self.w2], wih[:, 4 + self.w2:]
+        self.b_ih = gen.dec.bias_ih.detach()
+        wo = gen.out.weight.detach()  # [2, h + 2w]
+        # per way-point projections of enc: GRU input (3h) and output layer (2)
+        self.w_enc = torch.cat((self.w_ctx, wo[:, self.h:]), 0).T.contiguous()  # [2w, 3h + 2]
+        # h -> (GRU hidden gates 3h, attention query a, output 2)
+        self.w_h = torch.cat((gen.dec.weight_hh.detach(), gen.att_h.weight.detach(), wo[:, :self.h]), 0).T.contiguous()
+        self.b_h = torch.cat((gen.dec.bias_hh.detach(), gen.att_h.bias.detach(), gen.out.bias.detach()))
+        self.w_rel = gen.att_rel.weight.detach().T.contiguous()  # [2, a]
+        self.v = gen.att_v.weight.detach()[0]  # [a]
+
+    def __call__(self, hist: torch.Tensor, cv: torch.Tensor, agent: torch.Tensor, uidx: torch.Tensor,
+                 wp_xy: torch.Tensor, wp_f: torch.Tensor, mask: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Trajectories [P, T, 2] of P roll-outs: agent [P] (row of hist/cv), uidx [P] (row of the distinct
+        way-point inputs wp_xy [U, L, 2], wp_f [U, L, F], mask [U, L])."""
+        g, H, A = self.g, self.h, self.a
+        p = len(agent)
+        h_hist = g.encode_history(hist)
+        enc, summary = g.encode_waypoints(wp_xy, wp_f, mask)  # [U, L, 2w], [U, 2w]
+        keys = g.att_e(enc) + g.att_rel(wp_xy)  # [U, L, a]
+        proj = enc @ self.w_enc  # [U, L, 3h + 2]
+        lengths = mask.sum(1)
+        # group roll-outs by path length: attention over each group's longest path only
+        plen = lengths[uidx]
+        order = torch.argsort(plen, stable=True)
+        agent, uidx, z, plen = agent[order], uidx[order], z[order], plen[order]
+        cv_r = cv[agent]
+        h = g.init(torch.cat((h_hist[agent], summary[uidx], z, cv_r), -1))
+        gi_const = torch.addmm(self.b_ih, cv_r, self.w_cv.T) + z @ self.w_z.T  # [P, 3h]
+        groups = []
+        lo = 0
+        bounds = torch.searchsorted(plen, torch.tensor(LENGTH_GROUPS), right=True).tolist()
+        for lg, hi in zip(LENGTH_GROUPS, bounds):
+            if hi > lo:
+                u = uidx[lo:hi]
+                if lg == 1:  # one way-point: alpha = 1, a constant context
+                    gi_const[lo:hi] += proj[u, 0, :3 * H]
+                    groups.append((lo, hi, None, None, None, proj[u, 0, 3 * H:]))
+                else:
+                    groups.append((lo, hi, keys[u, :lg], mask[u, :lg], proj[u, :lg], None))
+            lo = max(lo, hi)
+        hb = torch.addmm(self.b_h, h, self.w_h)
+        gh, ah = hb[:, :3 * H], hb[:, 3 * H:3 * H + A]
+        cur = torch.zeros((p, 2))
+        res = torch.zeros((p, 2))
+        out = torch.empty((p, g.cfg.horizon, 2))
+        ctxp = torch.empty((p, 3 * H + 2))
+        neg = torch.finfo(torch.float32).min
+        for t in range(g.cfg.horizon):
+            q = ah - cur @ self.w_rel  # [P, a]
+            for lo, hi, k, m, pr, const in groups:
+                if const is not None:
+                    ctxp[lo:hi, 3 * H:] = const
+                    ctxp[lo:hi, :3 * H] = 0.0
+                    continue
+                e = torch.tanh(q[lo:hi, None] + k) @ self.v  # [n, L]
+                alpha = torch.softmax(e.masked_fill(~m, neg), dim=1)
+                ctxp[lo:hi] = torch.bmm(alpha[:, None], pr)[:, 0]
+            gi = gi_const + ctxp[:, :3 * H]
+            gi.addmm_(cur, self.w_cur)
+            r = torch.sigmoid(gi[:, :H] + gh[:, :H])
+            zz = torch.sigmoid(gi[:, H:2 * H] + gh[:, H:2 * H])
+            n = torch.tanh(gi[:, 2 * H:] + r * gh[:, 2 * H:])
+            h = n + zz * (h - n)
+            hb = torch.addmm(self.b_h, h, self.w_h)
+            gh, ah = hb[:, :3 * H], hb[:, 3 * H:3 * H + A]
+            res = res + (hb[:, 3 * H + A:] + ctxp[:, 3 * H:])
+            cur = cv_r * (t + 1) + res
+            out[:, t] = cur
+        traj = torch.empty_like(out)
+        traj[order] = out
+        return traj
+
+
+def distinct_paths(paths: torch.Tensor, agent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(distinct paths [U, L], their agents [U], inverse [P]) of paths [P, L] of agents [P]."""
+    key = torch.cat((agent[:, None], paths), 1)
+    uniq, inv = torch.unique(key, dim=0, return_inverse=True)
+    return uniq[:, 1:], uniq[:, 0], inv
+
+
+def decode_plans(dec: FastDecoder, gd_hist: np.ndarray, cv_cells: np.ndarray, feats: torch.Tensor, paths: torch.Tensor,
+                 size: int, z: torch.Tensor) -> torch.Tensor:
+    """Decoded roll-outs [B, M, 12, 2] of paths [B, M, L] (cells, agent frame)."""
+    b, m = paths.shape[:2]
+    agent = torch.arange(b).repeat_interleave(m)
+    up, ua, inv = distinct_paths(paths.reshape(b * m, -1), agent)
+    xy, f, mask = waypoints_from_paths(up, feats, ua, size)
+    traj = dec(torch.from_numpy(gd_hist), torch.from_numpy(cv_cells).float(), agent, inv, xy, f, mask, z)
+    return traj.view(b, m, HORIZON_STEPS, 2)
+
+
+__all__ = ["FastDecoder", "FastPlanner", "RasterCache", "decode_plans", "distinct_paths", "rollout_table"]
