@@ -26,7 +26,7 @@ class PlanResult:
         goal_logp: float [B, size*size] goal-model log-probabilities.
         goals: long [B, G] sampled flat goal cells.
         reward: float [B, size, size] learned path reward (<= 0).
-        svf: float [B, size, size] expected visitation frequencies, averaged over the G goals.
+        svf: float [B, size, size] expected visitation frequencies, averaged over the G goals (zeros unless ``with_svf``).
         paths: long [B, G, R, L] flat-cell roll-outs from the centre cell, -1 after the end.
         paths_px: float [B, G, R, L, 2] cell centres of ``paths`` in world pixels (NaN padding).
     """
@@ -50,7 +50,7 @@ class GridPlanner:
         self.grid = self.goal_model.grid
 
     @torch.no_grad()
-    def plan(self, gd: GridData, goals: int = 20, rollouts: int = 1, seed: int = 0, with_svf: bool = True,
+    def plan(self, gd: GridData, goals: int = 20, rollouts: int = 1, seed: int = 0, with_svf: bool = False,
              max_len: int = VI_STEPS) -> PlanResult:
         gen = torch.Generator().manual_seed(seed)
         crops, hist = torch.from_numpy(gd.crops), torch.from_numpy(gd.hist)

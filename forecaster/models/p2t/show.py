@@ -44,7 +44,7 @@ def show_figure(scene: str, sample: int, out: str | Path, split: str = "test", g
     planner = GridPlanner(goal_weights, reward_weights)
     grid = planner.grid
     gd, meta, history_m, ctx = _agent(scene, sample, split, grid, data)
-    plan = planner.plan(gd, goals=goals, rollouts=1, seed=seed)
+    plan = planner.plan(gd, goals=goals, rollouts=1, seed=seed, with_svf=True)  # the figure shows the svf
     crops, hist = torch.from_numpy(gd.crops), torch.from_numpy(gd.hist)
     with torch.no_grad():
         g_scene, g_motion = planner.goal_model.branches(crops, hist)
