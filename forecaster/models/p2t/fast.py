@@ -74,11 +74,12 @@ class RasterCache:
 
 def scene_input_both(crops: torch.Tensor) -> torch.Tensor:
     """``scene_input(crops, "both")`` (rgb, walkable, Y-Net one-hot, inside), channels-last float32."""
-    x = crops.permute(0, 2, 3, 1).float()  # [B, S, S, 6]
+    c = crops.permute(0, 2, 3, 1)  # [B, S, S, 6] uint8 view
+    x = c.float()
     inside = x[..., 5:6] / 255.0
     rgb = (x[..., :3] / 255.0 - 0.45) / 0.25 * inside
     walk = x[..., 3:4] / 255.0
-    onehot = F.one_hot(crops[:, 4].long(), 8)[..., 1:YNET_LABELS + 1].float()
+    onehot = (c[..., 4:5] == torch.arange(1, YNET_LABELS + 1, dtype=torch.uint8)).float()
     return torch.cat((rgb, walk, onehot, inside), -1).permute(0, 3, 1, 2)  # NCHW view of NHWC memory
 
 
@@ -143,7 +144,7 @@ def rollout_table(table: torch.Tensor, inv: torch.Tensor, cells: int, size: int,
     dummy = None
     for t in range(max_len):
         if dummy is not None:  # every path has ended: only keep the random stream in step
-            torch.multinomial(dummy, 1, generator=gen)
+            dummy.exponential_(generator=gen)  # what multinomial(probs [n, 5], 1) draws (tested)
             continue
         out[:, t] = torch.where(alive, cur, -1)
         probs = table.index_select(0, base + cur)
@@ -151,7 +152,7 @@ def rollout_table(table: torch.Tensor, inv: torch.Tensor, cells: int, size: int,
         alive &= a != END
         cur = torch.where(alive, cur + step[a], cur)
         if not bool(alive.any()):
-            dummy = torch.full((n, N_ACTIONS), 1.0 / N_ACTIONS)
+            dummy = torch.empty((n, N_ACTIONS))
     return out.view(len(inv), samples, max_len)
 
 
@@ -205,33 +206,37 @@ class FastDecoder:
                 else:
                     groups.append((lo, hi, keys[u, :lg], mask[u, :lg], proj[u, :lg], None))
             lo = max(lo, hi)
+        att = [grp for grp in groups if grp[5] is None]
+        # output-layer context of the one-way-point group is constant: fold it into the residual's bias
+        out_const = torch.zeros((p, 2))
+        for lo, hi, _, _, _, const in groups:
+            if const is not None:
+                out_const[lo:hi] = const
         hb = torch.addmm(self.b_h, h, self.w_h)
-        gh, ah = hb[:, :3 * H], hb[:, 3 * H:3 * H + A]
         cur = torch.zeros((p, 2))
         res = torch.zeros((p, 2))
         out = torch.empty((p, g.cfg.horizon, 2))
-        ctxp = torch.empty((p, 3 * H + 2))
         neg = torch.finfo(torch.float32).min
+        H2, H3 = 2 * H, 3 * H
         for t in range(g.cfg.horizon):
-            q = ah - cur @ self.w_rel  # [P, a]
-            for lo, hi, k, m, pr, const in groups:
-                if const is not None:
-                    ctxp[lo:hi, 3 * H:] = const
-                    ctxp[lo:hi, :3 * H] = 0.0
-                    continue
-                e = torch.tanh(q[lo:hi, None] + k) @ self.v  # [n, L]
-                alpha = torch.softmax(e.masked_fill(~m, neg), dim=1)
-                ctxp[lo:hi] = torch.bmm(alpha[:, None], pr)[:, 0]
-            gi = gi_const + ctxp[:, :3 * H]
-            gi.addmm_(cur, self.w_cur)
-            r = torch.sigmoid(gi[:, :H] + gh[:, :H])
-            zz = torch.sigmoid(gi[:, H:2 * H] + gh[:, H:2 * H])
-            n = torch.tanh(gi[:, 2 * H:] + r * gh[:, 2 * H:])
-            h = n + zz * (h - n)
+            gi = torch.addmm(gi_const, cur, self.w_cur)  # [P, 3h]
+            ctx_out = out_const
+            if att:
+                q = torch.addmm(hb[:, H3:H3 + A], cur, self.w_rel, alpha=-1.0)  # att_h(h) - att_rel(cur)
+                ctx_out = out_const.clone()
+                for lo, hi, k, m, pr, _ in att:
+                    e = torch.tanh(q[lo:hi, None] + k) @ self.v  # [n, L]
+                    alpha = torch.softmax(e.masked_fill_(~m, neg), dim=1)
+                    c = torch.bmm(alpha[:, None], pr)[:, 0]
+                    gi[lo:hi] += c[:, :H3]
+                    ctx_out[lo:hi] = c[:, H3:]
+            rz = torch.sigmoid(gi[:, :H2] + hb[:, :H2])
+            n = torch.addcmul(gi[:, H2:], rz[:, :H], hb[:, H2:H3]).tanh_()
+            h = torch.lerp(n, h, rz[:, H:])  # (1 - z) n + z h
             hb = torch.addmm(self.b_h, h, self.w_h)
-            gh, ah = hb[:, :3 * H], hb[:, 3 * H:3 * H + A]
-            res = res + (hb[:, 3 * H + A:] + ctxp[:, 3 * H:])
-            cur = cv_r * (t + 1) + res
+            res += hb[:, H3 + A:]
+            res += ctx_out
+            cur = torch.addcmul(res, cv_r, torch.tensor(float(t + 1)))
             out[:, t] = cur
         traj = torch.empty_like(out)
         traj[order] = out
@@ -239,10 +244,35 @@ class FastDecoder:
 
 
 def distinct_paths(paths: torch.Tensor, agent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(distinct paths [U, L], their agents [U], inverse [P]) of paths [P, L] of agents [P]."""
-    key = torch.cat((agent[:, None], paths), 1)
-    uniq, inv = torch.unique(key, dim=0, return_inverse=True)
-    return uniq[:, 1:], uniq[:, 0], inv
+    """(distinct paths [U, L], their agents [U], inverse [P]) of paths [P, L] of agents [P].
+
+    Every path starts in the same cell and moves one cell per step, so (agent, length, moves) is a
+    path's identity: 2 bits per move pack a path of up to 24 cells into one int64 with its length
+    and agent, and a 1-d unique replaces the much slower row-wise one."""
+    p, l = paths.shape
+    if l > 24 or (len(agent) and int(agent.max()) >= 1 << 12):
+        key = torch.cat((agent[:, None], paths), 1)
+        uniq, inv = torch.unique(key, dim=0, return_inverse=True)
+        return uniq[:, 1:], uniq[:, 0], inv
+    n = (paths >= 0).sum(1)
+    d = paths[:, 1:] - paths[:, :-1]
+    step = torch.zeros_like(d)
+    step[d == 1] = 1
+    step[d < -1] = 2  # -size
+    step[d > 1] = 3  # +size
+    step = torch.where(paths[:, 1:] >= 0, step, torch.zeros_like(step))
+    code = (step << (2 * torch.arange(l - 1))).sum(1)
+    key = (agent << 51) | (n << 46) | code
+    uniq, first, inv = _unique_first(key)
+    return paths[first], agent[first], inv
+
+
+def _unique_first(key: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(sorted distinct keys, index of one occurrence of each, inverse) of a 1-d tensor."""
+    uniq, inv = torch.unique(key, return_inverse=True)
+    first = torch.empty(len(uniq), dtype=torch.long)
+    first.scatter_(0, inv, torch.arange(len(key)))
+    return uniq, first, inv
 
 
 def decode_plans(dec: FastDecoder, gd_hist: np.ndarray, cv_cells: np.ndarray, feats: torch.Tensor, paths: torch.Tensor,
