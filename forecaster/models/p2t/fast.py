@@ -92,12 +92,9 @@ class FastPlanner:
         for m in (self.goal, self.reward):
             if m.features not in ("both", "seg"):
                 raise ValueError(f"p2t fast path: scene features {m.features!r} not supported")
-        self.goal_fcn = copy.deepcopy(self.goal.scene.net).eval().to(memory_format=torch.channels_last)
-        self.reward_fcn = copy.deepcopy(self.reward.scene.net).eval().to(memory_format=torch.channels_last)
+        self.goal_fcn, self.reward_fcn = _both_input_fcn(self.goal), _both_input_fcn(self.reward)
 
-    def _fcn(self, fcn, x: torch.Tensor, features: str) -> torch.Tensor:
-        if features == "seg":
-            x = x[:, 3:]
+    def _fcn(self, fcn, x: torch.Tensor) -> torch.Tensor:
         return fcn(x.contiguous(memory_format=torch.channels_last))[:, 0]
 
     def features(self, crops: torch.Tensor, hist: torch.Tensor, uniform: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -105,8 +102,7 @@ class FastPlanner:
         all crops are the same (no scene), so the scene branches run on the first only."""
         b = len(crops)
         x = scene_input_both(crops[:1] if uniform else crops)
-        sg = self._fcn(self.goal_fcn, x, self.goal.features)
-        sr = self._fcn(self.reward_fcn, x, self.reward.features)
+        sg, sr = self._fcn(self.goal_fcn, x), self._fcn(self.reward_fcn, x)
         pooled = F.avg_pool2d(x, self.grid.crop_per_cell).contiguous()
         if uniform:
             sg, sr, pooled = sg.expand(b, -1, -1), sr.expand(b, -1, -1), pooled.expand(b, -1, -1, -1)
@@ -129,6 +125,22 @@ class FastPlanner:
         table = pol.log_pi.exp().flatten(2).transpose(1, 2).reshape(-1, N_ACTIONS)  # [U * cells, 5]
         paths = rollout_table(table, inv, cells, size, self.grid.centre_index, per_goal, max_len, gen)
         return feats, paths.view(b, goals * per_goal, max_len)
+
+
+def _both_input_fcn(model) -> torch.nn.Sequential:
+    """Channels-last inference copy of a model's scene FCN that reads the ``both`` input: a ``seg`` model
+    gets zero first-layer weights on the three rgb channels (so no sliced copy of the input is made)."""
+    net = copy.deepcopy(model.scene.net).eval()
+    if model.features == "seg":
+        old = net[0]
+        conv = torch.nn.Conv2d(old.in_channels + 3, old.out_channels, old.kernel_size, old.stride, old.padding,
+                               old.dilation)
+        with torch.no_grad():
+            conv.weight.zero_()
+            conv.weight[:, 3:] = old.weight
+            conv.bias.copy_(old.bias)
+        net[0] = conv
+    return net.to(memory_format=torch.channels_last)
 
 
 def rollout_table(table: torch.Tensor, inv: torch.Tensor, cells: int, size: int, start: int, samples: int,
