@@ -232,3 +232,4 @@ def rollout(policy: Policy, start: torch.Tensor, samples: int, max_len: int = VI
             cur = torch.where(alive, cur + step[a], cur)
     return out
 
+
