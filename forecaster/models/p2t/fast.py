@@ -219,33 +219,40 @@ class FastDecoder:
                     groups.append((lo, hi, keys[u, :lg], mask[u, :lg], proj[u, :lg], None))
             lo = max(lo, hi)
         att = [grp for grp in groups if grp[5] is None]
-        # output-layer context of the one-way-point group is constant: fold it into the residual's bias
-        out_const = torch.zeros((p, 2))
+        # biases folded where they cost nothing per step: b_hh of the r, z gates into gi_const, the
+        # attention-query bias into the keys, the output bias into the constant output context;
+        # only b_hn (inside r * (W_hn h + b_hn)) is added to the hidden projection every step
+        b_hh, b_att, b_out = self.b_h[:3 * H], self.b_h[3 * H:3 * H + A], self.b_h[3 * H + A:]
+        gi_const[:, :2 * H] += b_hh[:2 * H]
+        b_hn = b_hh[2 * H:]
+        att = [(lo, hi, k + b_att, m, pr, c) for lo, hi, k, m, pr, c in att]
+        out_const = b_out.expand(p, 2).clone()
         for lo, hi, _, _, _, const in groups:
             if const is not None:
-                out_const[lo:hi] = const
-        hb = torch.addmm(self.b_h, h, self.w_h)
+                out_const[lo:hi] += const
+        w_c0, w_c1 = self.w_cur[0], self.w_cur[1]
+        hb = torch.mm(h, self.w_h)
         cur = torch.zeros((p, 2))
         res = torch.zeros((p, 2))
         out = torch.empty((p, g.cfg.horizon, 2))
         neg = torch.finfo(torch.float32).min
         H2, H3 = 2 * H, 3 * H
         for t in range(g.cfg.horizon):
-            gi = torch.addmm(gi_const, cur, self.w_cur)  # [P, 3h]
+            gi = torch.addcmul(gi_const, cur[:, :1], w_c0).addcmul_(cur[:, 1:], w_c1)  # [P, 3h]
             ctx_out = out_const
             if att:
-                q = torch.addmm(hb[:, H3:H3 + A], cur, self.w_rel, alpha=-1.0)  # att_h(h) - att_rel(cur)
+                q = torch.addmm(hb[:, H3:H3 + A], cur, self.w_rel, alpha=-1.0)  # att_h(h) - att_rel(cur), bias in keys
                 ctx_out = out_const.clone()
                 for lo, hi, k, m, pr, _ in att:
                     e = torch.tanh(q[lo:hi, None] + k) @ self.v  # [n, L]
                     alpha = torch.softmax(e.masked_fill_(~m, neg), dim=1)
                     c = torch.bmm(alpha[:, None], pr)[:, 0]
                     gi[lo:hi] += c[:, :H3]
-                    ctx_out[lo:hi] = c[:, H3:]
+                    ctx_out[lo:hi] += c[:, H3:]
             rz = torch.sigmoid(gi[:, :H2] + hb[:, :H2])
-            n = torch.addcmul(gi[:, H2:], rz[:, :H], hb[:, H2:H3]).tanh_()
+            n = torch.addcmul(gi[:, H2:], rz[:, :H], hb[:, H2:H3] + b_hn).tanh_()
             h = torch.lerp(n, h, rz[:, H:])  # (1 - z) n + z h
-            hb = torch.addmm(self.b_h, h, self.w_h)
+            hb = torch.mm(h, self.w_h)
             res += hb[:, H3 + A:]
             res += ctx_out
             cur = torch.addcmul(res, cv_r, torch.tensor(float(t + 1)))
