@@ -171,8 +171,8 @@ def rollout_table(table: torch.Tensor, inv: torch.Tensor, cells: int, size: int,
 class FastDecoder:
     """:meth:`TrajectoryGenerator.forward` for many roll-outs that share few distinct paths (inference only)."""
 
-    def __init__(self, gen: TrajectoryGenerator):
-        self.g = gen
+    def __init__(self, gen: TrajectoryGenerator, block: int = 1024):
+        self.g, self.block = gen, block
         c = gen.cfg
         self.h, self.w2, self.a = c.hidden, 2 * c.wp_hidden, c.attn
         wih = gen.dec.weight_ih.detach()  # [3h, 2 + 2 + 2w + noise]: cur, cv, ctx, z
@@ -187,6 +187,40 @@ class FastDecoder:
         self.b_h = torch.cat((gen.dec.bias_hh.detach(), gen.att_h.bias.detach(), gen.out.bias.detach()))
         self.w_rel = gen.att_rel.weight.detach().T.contiguous()  # [2, a]
         self.v = gen.att_v.weight.detach()[0]  # [a]
+
+    def _steps(self, h: torch.Tensor, gi_const: torch.Tensor, cv_r: torch.Tensor, out_const: torch.Tensor,
+               att: list, b_hn: torch.Tensor) -> torch.Tensor:
+        """The 12 decoder steps of one row block: trajectories [R, T, 2]."""
+        H, A = self.h, self.a
+        p = len(h)
+        w_c0, w_c1 = self.w_cur[0], self.w_cur[1]
+        hb = torch.mm(h, self.w_h)
+        cur = torch.zeros((p, 2))
+        res = torch.zeros((p, 2))
+        out = torch.empty((p, self.g.cfg.horizon, 2))
+        neg = torch.finfo(torch.float32).min
+        H2, H3 = 2 * H, 3 * H
+        for t in range(self.g.cfg.horizon):
+            gi = torch.addcmul(gi_const, cur[:, :1], w_c0).addcmul_(cur[:, 1:], w_c1)  # [P, 3h]
+            ctx_out = out_const
+            if att:
+                q = torch.addmm(hb[:, H3:H3 + A], cur, self.w_rel, alpha=-1.0)  # att_h(h) - att_rel(cur), bias in keys
+                ctx_out = out_const.clone()
+                for lo, hi, k, m, pr, _ in att:
+                    e = torch.tanh(q[lo:hi, None] + k) @ self.v  # [n, L]
+                    alpha = torch.softmax(e.masked_fill_(~m, neg), dim=1)
+                    c = torch.bmm(alpha[:, None], pr)[:, 0]
+                    gi[lo:hi] += c[:, :H3]
+                    ctx_out[lo:hi] += c[:, H3:]
+            rz = torch.sigmoid(gi[:, :H2] + hb[:, :H2])
+            n = torch.addcmul(gi[:, H2:], rz[:, :H], hb[:, H2:H3] + b_hn).tanh_()
+            h = torch.lerp(n, h, rz[:, H:])  # (1 - z) n + z h
+            hb = torch.mm(h, self.w_h)
+            res += hb[:, H3 + A:]
+            res += ctx_out
+            cur = torch.addcmul(res, cv_r, torch.tensor(float(t + 1)))
+            out[:, t] = cur
+        return out
 
     def __call__(self, hist: torch.Tensor, cv: torch.Tensor, agent: torch.Tensor, uidx: torch.Tensor,
                  wp_xy: torch.Tensor, wp_f: torch.Tensor, mask: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -230,33 +264,13 @@ class FastDecoder:
         for lo, hi, _, _, _, const in groups:
             if const is not None:
                 out_const[lo:hi] += const
-        w_c0, w_c1 = self.w_cur[0], self.w_cur[1]
-        hb = torch.mm(h, self.w_h)
-        cur = torch.zeros((p, 2))
-        res = torch.zeros((p, 2))
         out = torch.empty((p, g.cfg.horizon, 2))
-        neg = torch.finfo(torch.float32).min
-        H2, H3 = 2 * H, 3 * H
-        for t in range(g.cfg.horizon):
-            gi = torch.addcmul(gi_const, cur[:, :1], w_c0).addcmul_(cur[:, 1:], w_c1)  # [P, 3h]
-            ctx_out = out_const
-            if att:
-                q = torch.addmm(hb[:, H3:H3 + A], cur, self.w_rel, alpha=-1.0)  # att_h(h) - att_rel(cur), bias in keys
-                ctx_out = out_const.clone()
-                for lo, hi, k, m, pr, _ in att:
-                    e = torch.tanh(q[lo:hi, None] + k) @ self.v  # [n, L]
-                    alpha = torch.softmax(e.masked_fill_(~m, neg), dim=1)
-                    c = torch.bmm(alpha[:, None], pr)[:, 0]
-                    gi[lo:hi] += c[:, :H3]
-                    ctx_out[lo:hi] += c[:, H3:]
-            rz = torch.sigmoid(gi[:, :H2] + hb[:, :H2])
-            n = torch.addcmul(gi[:, H2:], rz[:, :H], hb[:, H2:H3] + b_hn).tanh_()
-            h = torch.lerp(n, h, rz[:, H:])  # (1 - z) n + z h
-            hb = torch.mm(h, self.w_h)
-            res += hb[:, H3 + A:]
-            res += ctx_out
-            cur = torch.addcmul(res, cv_r, torch.tensor(float(t + 1)))
-            out[:, t] = cur
+        # row blocks keep each step's working set (~3.6 kB per roll-out) in the L2 cache
+        for s in range(0, p, self.block):
+            e = min(s + self.block, p)
+            blk = [(max(lo, s) - s, min(hi, e) - s, k[max(lo, s) - lo:min(hi, e) - lo], m[max(lo, s) - lo:min(hi, e) - lo],
+                    pr[max(lo, s) - lo:min(hi, e) - lo], None) for lo, hi, k, m, pr, _ in att if lo < e and hi > s]
+            out[s:e] = self._steps(h[s:e], gi_const[s:e], cv_r[s:e], out_const[s:e], blk, b_hn)
         traj = torch.empty_like(out)
         traj[order] = out
         return traj
