@@ -62,3 +62,74 @@ def bench_p2t(data: str | Path | None = None, samples: int = 256, latency_calls:
                     "p2t_speedup_p50": float(np.percentile(old, 50) / np.percentile(lat, 50)),
                     "p2t_speedup_p95": float(np.percentile(old, 95) / np.percentile(lat, 95))})
     return out
+
+
+def profile_table(data: str | Path | None = None, agents: int = 20, calls: int = 10) -> str:
+    """Markdown table: cumulative ms per ``predict`` by stage (cProfile), legacy vs fast, one process,
+    ``agents`` agents of the first test scene; plus the unprofiled interleaved p50s and their ratio."""
+    import cProfile
+    import pstats
+
+    from forecaster.data import load_scene_assets, load_split
+    from forecaster.data.root import resolve_data_root
+    from forecaster.models.p2t.forecaster import P2TForecaster
+    from forecaster.models.p2t.legacy import legacy_predict
+
+    root = resolve_data_root(data)
+    test = load_split("test", root)
+    scene = test.scenes[0]
+    idx = np.nonzero(test.scene_id == scene)[0][:agents]
+    ctx = load_scene_assets(scene, root).context()
+    hist = test.history_m[idx]
+    f = P2TForecaster()
+    f.predict(hist, ctx)
+    legacy_predict(f, hist, ctx)
+
+    def prof(fn) -> dict:
+        pr = cProfile.Profile()
+        pr.enable()
+        for _ in range(calls):
+            fn()
+        pr.disable()
+        out: dict = {}
+        for (file, _, name), (_, _, _, ct, _) in pstats.Stats(pr).stats.items():
+            key = (Path(file).name, name)
+            out[key] = out.get(key, 0.0) + 1000 * ct / calls
+        return out
+
+    old = prof(lambda: legacy_predict(f, hist, ctx))
+    new = prof(lambda: f.predict(hist, ctx))
+
+    def g(d, *keys):
+        return sum(d.get(k, 0.0) for k in keys)
+
+    rows = [
+        ("whole predict", g(old, ("legacy.py", "legacy_predict")), g(new, ("forecaster.py", "predict"))),
+        ("grid data (crops)", g(old, ("legacy.py", "legacy_grid_data")), g(new, ("forecaster.py", "grid_data"))),
+        ("goal + reward models, cell features", g(old, ("legacy.py", "planner_features")), g(new, ("fast.py", "features"))),
+        ("of which scene FCN convolutions + pools", g(old, ("conv.py", "forward"), ("pooling.py", "forward")),
+         g(new, ("conv.py", "forward"), ("pooling.py", "forward"))),
+        ("soft value iteration", g(old, ("legacy.py", "soft_value_iteration")), g(new, ("mdp.py", "soft_value_iteration"))),
+        ("roll-outs (24 steps)", g(old, ("legacy.py", "rollout")), g(new, ("fast.py", "rollout_table"))),
+        ("way-points + generator", g(old, ("generator.py", "waypoints_from_paths"), ("generator.py", "forward")),
+         g(new, ("fast.py", "decode_plans"))),
+        ("k-means", g(old, ("legacy.py", "kmeans")), g(new, ("kmeans.py", "kmeans"))),
+    ]
+    ta, tb = [], []
+    for _ in range(calls):
+        t = time.perf_counter()
+        f.predict(hist, ctx)
+        ta.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        legacy_predict(f, hist, ctx)
+        tb.append(time.perf_counter() - t)
+    lines = [f"| stage (ms per predict, {len(idx)} agents of {scene}, cProfile, {calls} calls) | before | after |", "|---|---|---|"]
+    lines += [f"| {n} | {a:.1f} | {b:.1f} |" for n, a, b in rows]
+    lines.append(f"\nunprofiled, interleaved: before p50 {1000 * np.median(tb):.1f} ms, after p50 {1000 * np.median(ta):.1f} ms, "
+                 f"ratio {np.median(tb) / np.median(ta):.2f}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m forecaster.models.p2t.bench_forecaster: the MODEL_CARD profile table
+    torch.set_num_threads(1)
+    print(profile_table())
