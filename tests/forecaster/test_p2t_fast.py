@@ -95,3 +95,17 @@ def test_num_threads_is_honoured(monkeypatch):
     assert seen == [2] and torch.get_num_threads() == prev
     with pytest.raises(ValueError, match="num_threads"):
         P2TForecaster(num_threads=0)
+
+
+@needs_weights
+def test_raster_cache_follows_the_scene_arrays():
+    f = P2TForecaster(rollouts=20, goals=5)
+    h = histories(3)
+    a = scene()
+    f.predict(h, a)
+    img2 = a.image.copy()
+    img2[:] = 255 - img2  # a different scene under the same id: must not reuse the cached rasters
+    b = SceneContext(a.scene_id, img2, a.meters_per_pixel, a.walkable, a.semantic)
+    np.testing.assert_allclose(f.predict(h, b).trajectories, legacy_predict(f, h, b).trajectories, atol=1e-4)
+    c = SceneContext("bare", a.image, a.meters_per_pixel, None, None)  # image without masks
+    np.testing.assert_allclose(f.predict(h, c).trajectories, legacy_predict(f, h, c).trajectories, atol=1e-4)

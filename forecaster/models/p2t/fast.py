@@ -60,13 +60,14 @@ class RasterCache:
         self._d: OrderedDict = OrderedDict()
 
     def get(self, scene, px_per_crop: float) -> SceneRasters:
-        key = (scene.scene_id, id(scene.image), id(scene.walkable), id(scene.semantic), scene.image.shape, px_per_crop)
+        arrays = (scene.image, scene.walkable, scene.semantic)
+        key = (scene.scene_id, *map(id, arrays), scene.image.shape, px_per_crop)
         hit = self._d.get(key)
-        if hit is not None and hit[0] is scene.image:
+        if hit is not None and all(a is b for a, b in zip(hit[0], arrays)):  # the same objects, not reused ids
             self._d.move_to_end(key)
             return hit[1]
         r = scene_rasters(scene.image, scene.walkable, scene.semantic, px_per_crop)
-        self._d[key] = (scene.image, r)
+        self._d[key] = (arrays, r)
         while len(self._d) > self.size:
             self._d.popitem(last=False)
         return r
