@@ -76,7 +76,11 @@ class P2TForecaster:
     Attributes: k (modes), seed, rollouts (decoded roll-outs per agent, clustered to k), goals
     (sampled goals per agent; rollouts/goals roll-outs each), kmeans_iters, noise_scale (std of z),
     weights (generator checkpoint; default forecaster/weights/p2t_generator.pt), chunk (agents per
-    decoding batch)."""
+    planning/decoding batch; it also fixes the order of the random draws), num_threads (torch
+    threads during ``predict``, restored afterwards; process-global, see :func:`torch_threads`;
+    None leaves torch alone), vi_tol (early stop of soft value iteration, see
+    :func:`~forecaster.models.p2t.mdp.soft_value_iteration`), legacy (run the frozen pre-issue-15
+    implementation, :mod:`forecaster.models.p2t.legacy`, for benchmarks and tests)."""
 
     name = "p2t"
     needs_scene = True
