@@ -36,9 +36,7 @@ _REGISTRY: dict[str, RegistryEntry] = {
     "oracle": RegistryEntry("forecaster.models.baselines:Oracle",
                             "the logged future (evaluation/closed-loop upper bracket; a LoggedFutureForecaster)", True),
     "p2t": RegistryEntry("forecaster.models:make_p2t",
-                         "seed paper: goal heatmap + max-ent IRL reward + grid plans + attention-GRU generator, k-means to K"),
-    "p2t-fast": RegistryEntry("forecaster.models:make_p2t_fast",
-                              "p2t with 50 roll-outs from 10 goals per agent (about 4x faster, for closed loop)"),
+                         "seed paper: goal heatmap + max-ent IRL reward + grid plans + attention-GRU generator, 200 roll-outs k-means'd to K"),
 }
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from forecaster.constants import HORIZON_STEPS
 from forecaster.models.p2t.grid import (
     GridSpec, clip_to_grid, expert_path, fill_history, heading_from_history, local_to_cell, world_to_local,
 )
@@ -217,3 +218,22 @@ def grid_data_from_context(history_m: np.ndarray, scene, grid: GridSpec) -> Grid
     n = len(hist_px)
     return build_grid_data(hist_px, None, np.full(n, mpp), np.array([scene.scene_id] * n), np.arange(n),
                            {scene.scene_id: (image, scene.walkable, scene.semantic)}, grid)
+
+
+NEUTRAL_METERS_PER_PIXEL = 0.037  # typical SDD scale, used only when no scene is given
+NEUTRAL_GREY = 128
+
+
+def neutral_grid_data(history_px: np.ndarray, meters_per_pixel: float, grid) -> GridData:
+    """GridData of agents without a scene: every crop is uniform grey, all walkable, no labels, inside."""
+    n = len(history_px)
+    h, origin, heading = agent_frames(history_px)
+    cell = grid.cell_size_px(np.full(n, meters_per_pixel))
+    hist = world_to_local(h, origin, heading) / cell[:, None, None]
+    crops = np.zeros((n, len(CHANNELS), grid.crop_size, grid.crop_size), np.uint8)
+    crops[:, :3] = NEUTRAL_GREY
+    crops[:, CHANNELS.index("walkable")] = 255
+    crops[:, CHANNELS.index("inside")] = 255
+    return GridData(crops, hist.astype(np.float32), np.zeros((n, HORIZON_STEPS, 2), np.float32), origin, heading, cell,
+                    np.full(n, meters_per_pixel), np.full(n, -1, np.int64), np.full((n, MAX_PATH), -1, np.int64),
+                    np.zeros(n, bool), np.array(["none"] * n), np.arange(n, dtype=np.int64))

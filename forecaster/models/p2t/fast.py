@@ -38,7 +38,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from forecaster.api import HORIZON_STEPS
+from forecaster.constants import HORIZON_STEPS
 from forecaster.models.p2t.dataset import SceneRasters, scene_rasters
 from forecaster.models.p2t.encoders import YNET_LABELS
 from forecaster.models.p2t.generator import MAX_WAYPOINTS, TrajectoryGenerator, waypoints_from_paths

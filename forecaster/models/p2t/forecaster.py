@@ -22,10 +22,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from forecaster.api import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS, Prediction, SceneContext
+from forecaster.api import Prediction, SceneContext
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
 from forecaster.checkpoint import load_checked
+from forecaster.digest import source_digest
 from forecaster.models.baselines import ConstantVelocityNoise, fit_velocity
-from forecaster.models.p2t.dataset import CHANNELS, MAX_PATH, GridData, agent_frames, extract_crops
+from forecaster.models.p2t.dataset import (
+    CHANNELS, MAX_PATH, NEUTRAL_METERS_PER_PIXEL, GridData, agent_frames, extract_crops, neutral_grid_data,
+)
 from forecaster.models.p2t.fast import FastDecoder, FastPlanner, RasterCache, decode_plans
 from forecaster.models.p2t.generator import GeneratorConfig, TrajectoryGenerator, waypoints_from_paths
 from forecaster.models.p2t.grid import local_to_world, rotation, world_to_local
@@ -34,8 +38,6 @@ from forecaster.models.p2t.plans import PlannerModels
 from forecaster.models.p2t.train import WEIGHTS_DIR
 
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "p2t_generator.pt"
-NEUTRAL_METERS_PER_PIXEL = 0.037  # typical SDD scale, used only when no scene is given
-NEUTRAL_GREY = 128
 VI_TOL = 1e-3  # per-row early stop of soft value iteration (max |V_t - V_t-1|); see mdp.soft_value_iteration
 
 
@@ -53,21 +55,6 @@ def load_generator(path: str | Path = DEFAULT_WEIGHTS) -> tuple[TrajectoryGenera
     if planner.grid.as_dict() != ck["grid"]:
         raise ValueError(f"p2t: {path}: generator trained on grid {ck['grid']}, planner snapshot has {planner.grid.as_dict()}")
     return model.eval(), planner, ck
-
-
-def neutral_grid_data(history_px: np.ndarray, meters_per_pixel: float, grid) -> GridData:
-    """GridData of agents without a scene: every crop is uniform grey, all walkable, no labels, inside."""
-    n = len(history_px)
-    h, origin, heading = agent_frames(history_px)
-    cell = grid.cell_size_px(np.full(n, meters_per_pixel))
-    hist = world_to_local(h, origin, heading) / cell[:, None, None]
-    crops = np.zeros((n, len(CHANNELS), grid.crop_size, grid.crop_size), np.uint8)
-    crops[:, :3] = NEUTRAL_GREY
-    crops[:, CHANNELS.index("walkable")] = 255
-    crops[:, CHANNELS.index("inside")] = 255
-    return GridData(crops, hist.astype(np.float32), np.zeros((n, HORIZON_STEPS, 2), np.float32), origin, heading, cell,
-                    np.full(n, meters_per_pixel), np.full(n, -1, np.int64), np.full((n, MAX_PATH), -1, np.int64),
-                    np.zeros(n, bool), np.array(["none"] * n), np.arange(n, dtype=np.int64))
 
 
 class P2TForecaster:
@@ -105,6 +92,13 @@ class P2TForecaster:
         # what determines the output besides the weights (testbed result caching hashes it)
         self.params = {"k": k, "seed": seed, "rollouts": rollouts, "goals": self.goals, "kmeans_iters": kmeans_iters,
                        "noise_scale": noise_scale, "vi_tol": vi_tol, **({"legacy": True} if legacy else {})}
+
+    def checkpoint_id(self) -> str:
+        """Digest of the generator checkpoint (it embeds the goal/reward planner snapshot), the inference
+        code and the sampling parameters: what this forecaster's output depends on."""
+        from forecaster.models.p2t import fast
+
+        return source_digest(type(self), self.checkpoint_path, fast.__file__, extra=repr(sorted(self.params.items())))
 
     # -- scene + history -> grid data -------------------------------------------------------------
     def grid_data(self, history_m: np.ndarray, scene: SceneContext | None) -> tuple[GridData, float]:

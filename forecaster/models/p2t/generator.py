@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from forecaster.api import FORECAST_DT_S, HORIZON_STEPS
+from forecaster.constants import FORECAST_DT_S, HORIZON_STEPS
 from forecaster.models.baselines import fit_velocity
 from forecaster.models.p2t.encoders import YNET_LABELS
 from forecaster.models.p2t.grid import cell_centres_local

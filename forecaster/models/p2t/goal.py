@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from forecaster.api import FORECAST_DT_S, HORIZON_STEPS
+from forecaster.constants import FORECAST_DT_S, HORIZON_STEPS
 from forecaster.models.baselines import fit_velocity
 from forecaster.models.p2t.encoders import SceneMotionModel
 from forecaster.models.p2t.grid import GridSpec, cell_centres_local

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from forecaster.api import FORECAST_DT_S, HORIZON_STEPS, Prediction
+from forecaster.api import Prediction
+from forecaster.constants import FORECAST_DT_S, HORIZON_STEPS
 from forecaster.models.baselines import fit_velocity
 from forecaster.models.p2t.dataset import build_grid_data
 from forecaster.models.p2t.generator import MAX_WAYPOINTS, cell_feature_maps, waypoints_from_paths
@@ -210,7 +211,7 @@ def sample_candidates(f, gd, cv_cells, gen):
 
 
 def legacy_grid_data(f, history_m, scene):
-    from forecaster.models.p2t.forecaster import NEUTRAL_METERS_PER_PIXEL, neutral_grid_data
+    from forecaster.models.p2t.dataset import NEUTRAL_METERS_PER_PIXEL, neutral_grid_data
 
     mpp = float(scene.meters_per_pixel) if scene is not None else NEUTRAL_METERS_PER_PIXEL
     hist_px = history_m / mpp
