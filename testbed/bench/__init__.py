@@ -108,45 +108,59 @@ def _bench_scenarios(data, quick: bool):
         return load_scenarios(root / "circle_crossing.py", episodes=2 if quick else 4)
 
 
-def bench_sweep(data, quick: bool) -> dict:
-    """Episodes/min of the same sweep on 1 and 2 local workers (and Ray with 2 when installed)."""
+def _sweep_wall_s(tasks, data, **kwargs) -> float:
+    """Wall time of one sweep into a fresh folder (worker start-up included; for Ray, ray.init is not)."""
+    from testbed.runs.sweep import run_sweep
+
+    ray = None
+    if kwargs.get("engine") == "ray":
+        import ray
+
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            run_sweep(tasks, tmp, data=data, progress=False, **kwargs)
+            return time.perf_counter() - t0
+    finally:
+        if ray is not None:
+            ray.shutdown()
+
+
+def bench_sweep(data, quick: bool, repeats: int = 3) -> dict:
+    """Episodes/min of the same circle-crossing sweep on 1 and 2 local workers (and Ray with 2 when
+    installed), for ``cv`` and for ``p2t``; the median of ``repeats`` runs of each (the spread of single
+    runs on a shared machine is itself large), with every run's figure kept."""
+    import importlib.util
+
+    from testbed.runs.sweep import expand
     from testbed.scenario.loader import file_hash, load_scenarios
-    from testbed.runs.sweep import expand, run_sweep
 
-    path = Path(__file__).resolve().parent.parent / "scenarios" / "circle_crossing.py"
-
-    scen = load_scenarios(path, episodes=6 if quick else 32)
-    tasks = expand(str(path), file_hash(path), scen, ["cv"], "mpc")
-    out = {"episodes": len(tasks), "scenario": "circle_crossing.py, cv, mpc",
-           "note": "wall time includes starting the worker processes; for Ray, not ray.init (a running cluster)"}
-    for label, kwargs in (("local_1", {"workers": 1}), ("local_2", {"workers": 2}), ("ray_2", {"workers": 2, "engine": "ray"})):
-        ray = None
-        if kwargs.get("engine") == "ray":
-            try:
-                import ray
-            except ImportError:
-                out[label] = {"skipped": "ray not installed (pip install 'loopcast[ray]')"}
-                continue
-            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-        try:
-            with tempfile.TemporaryDirectory() as tmp:
-                t0 = time.perf_counter()
-                run_sweep(tasks, tmp, data=data, progress=False, **kwargs)
-                wall = time.perf_counter() - t0
-        finally:
-            if ray is not None:
-                ray.shutdown()
-        out[label] = {"wall_s": wall, "episodes_per_min": len(tasks) / wall * 60.0}
-    base = out["local_1"]["episodes_per_min"]
-    for label in ("local_2", "ray_2"):
-        if "episodes_per_min" in out.get(label, {}):
-            out[label]["speedup_vs_1"] = out[label]["episodes_per_min"] / base
-            out[label]["scaling_efficiency"] = out[label]["speedup_vs_1"] / 2
+    path = Path(__file__).resolve().parent.parent.parent / "scenarios" / "circle_crossing.py"
+    repeats = 1 if quick else repeats
+    engines = [("local_1", {"workers": 1}), ("local_2", {"workers": 2})]
+    if importlib.util.find_spec("ray") is not None:
+        engines.append(("ray_2", {"workers": 2, "engine": "ray"}))
+    out: dict = {"repeats": repeats, "scenario": "circle_crossing.py, mpc",
+                 "note": "wall time includes starting the worker processes; for Ray, not ray.init (a running cluster)"}
+    for fc, n in (("cv", 6 if quick else 32), ("p2t", 2 if quick else 8)):
+        tasks = expand(str(path), file_hash(path), load_scenarios(path, episodes=n), [fc], "mpc")
+        res: dict = {"episodes": len(tasks)}
+        for label, kwargs in engines:
+            walls = [_sweep_wall_s(tasks, data, **kwargs) for _ in range(repeats)]
+            res[label] = {"wall_s_runs": walls, "wall_s_median": statistics.median(walls),
+                          "episodes_per_min": len(tasks) / statistics.median(walls) * 60.0}
+        base = res["local_1"]["episodes_per_min"]
+        for label, _ in engines[1:]:
+            res[label]["speedup_vs_1"] = res[label]["episodes_per_min"] / base
+            res[label]["scaling_efficiency"] = res[label]["speedup_vs_1"] / 2
+        out[fc] = res
     return out
 
 
 def run_bench(parts: list[str], data=None, quick: bool = False) -> dict:
-    out: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()}}
+    out: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                             "load_avg_1m_at_start": os.getloadavg()[0]}}
     try:
         root = resolve_data_root(data)
     except DataRootError:
