@@ -117,3 +117,39 @@ def test_render_example_sdd(tmp_path, sdd_root):
 
     png, mp4 = render_example("little_0", tmp_path / "f.png", None, sdd_root, seconds=2.0)
     assert cv2.imread(str(png)) is not None and mp4 is None
+
+
+def test_gym_make_after_import_testbed_and_module_prefix():
+    import subprocess
+    import sys
+
+    code = ("import gymnasium as gym, testbed\n"
+            "env = gym.make('loopcast/CircleCrossing-v0'); env.reset(seed=0)\n"
+            "env2 = gym.make('testbed:loopcast/CircleCrossing-v0'); env2.reset(seed=0)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-800:]
+    code = "import gymnasium as gym\nenv = gym.make('testbed:loopcast/CircleCrossing-v0'); env.reset(seed=0)\n"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-800:]
+
+
+def test_env_runs_a_forecaster_through_the_episode_core():
+    """With a forecaster the env issues forecasts every 0.4 s, aligned to the observation's slots."""
+    import gymnasium as gym
+
+    env = gym.make("loopcast/CircleCrossing-v0", forecaster="cv")
+    obs, info = env.reset(seed=0)
+    fc = info["forecast"]
+    slots = env.unwrapped.world.observation_slots()
+    assert fc.valid.sum() == (slots >= 0).sum() == 6  # every observed pedestrian is forecast at t=0
+    assert fc.trajectories.shape == (len(slots), 1, 13, 2)
+    row = int(np.flatnonzero(fc.valid)[0])
+    np.testing.assert_allclose(fc.trajectories[row, 0, 0], obs["agents"][row, -1], atol=1e-5)
+    for _ in range(4):
+        obs, _, _, _, info = env.step(np.array([0.5, 0.0], np.float32))
+    assert info["forecast"].age_s == pytest.approx(0.0)  # a new forecast at t = 0.4 s
+    env.step(np.array([0.5, 0.0], np.float32))
+    _, _, _, _, info = env.step(np.array([0.5, 0.0], np.float32))
+    assert info["forecast"].age_s == pytest.approx(0.2)
+    rec = env.unwrapped.episode.record("env")
+    assert len(rec.forecaster_ms) == 2 and rec.arrays["fc_rows"].tolist() == [6, 6]
