@@ -1,7 +1,9 @@
-"""Frames of an episode: the scene image (or a plain plaza), agents by class, robot, goal, path, forecasts.
+"""Frames of an episode: the scene image (or a plain plaza), agents by class, robot, goal, path, plan,
+forecasts (alpha by probability), contacts, and a legend.
 
-``FrameRenderer(scene).draw(world, forecast)`` returns an RGB uint8 frame; the background is
-resized once per renderer, so drawing costs a copy and a few primitives per step.
+``FrameRenderer(scene).draw(world, forecast)`` returns an RGB uint8 frame of a live world;
+``record_frames(rec, scene, arrays)`` the frames of a recorded episode (no re-simulation). The
+background and the legend are drawn once per renderer, so a frame costs a copy and a few primitives.
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ GOAL_BGR = (0, 110, 0)
 PATH_BGR = (20, 120, 20)
 FORECAST_BGR = (170, 40, 160)
 REACTING_BGR = (0, 230, 255)
+PLAN_BGR = (255, 200, 0)
+CONTACT_BGR = (0, 0, 255)
+CONTACT_OTHER_BGR = (0, 200, 255)
 
 
 @dataclass(frozen=True)
@@ -35,6 +40,7 @@ class RenderConfig:
         obstacle_outline: draw the obstacle polygons (thin grey) over SDD images.
         alpha_levels: forecast modes are blended in this many opacity levels (by probability).
         hud: draw the time / scene line.
+        legend: draw the legend (robot, goal, path, plan, forecast, contact, the agent classes shown).
     """
 
     max_side_px: int = 720
@@ -42,13 +48,15 @@ class RenderConfig:
     obstacle_outline: bool = True
     alpha_levels: int = 4
     hud: bool = True
+    legend: bool = True
 
 
 @dataclass(frozen=True)
 class FrameState:
     """What one frame shows. Attributes: time_s; robot_path [t+1, 5] states so far (last = now);
     agent_xy [A, 2] (NaN: absent), agent_radius_m [A], agent_classes [A], reacting [A]; goal [2];
-    goal_tolerance_m; robot_radius_m; crowd_mode."""
+    goal_tolerance_m; robot_radius_m; crowd_mode; plan [N+1, >=2] the controller's planned states (None:
+    none); contacts: ((x, y, at_fault), ...) contacts in progress (partner position, whether at fault)."""
 
     time_s: float
     robot_path: np.ndarray
@@ -60,12 +68,15 @@ class FrameState:
     goal_tolerance_m: float
     robot_radius_m: float
     crowd_mode: str
+    plan: np.ndarray | None = None
+    contacts: tuple[tuple[float, float, bool], ...] = ()
 
 
 class FrameRenderer:
     """Draws worlds of one scene; build one per scene and call ``draw`` every step."""
 
-    def __init__(self, scene: Scene, config: RenderConfig = RenderConfig()) -> None:
+    def __init__(self, scene: Scene, config: RenderConfig = RenderConfig(), classes: tuple[str, ...] | None = None) -> None:
+        """``classes``: the agent classes the legend lists (None: every known class)."""
         self.scene, self.config = scene, config
         h, w = scene.shape_px
         self.scale = config.max_side_px / max(h, w)  # display px per scene px
@@ -85,6 +96,8 @@ class FrameRenderer:
             cv2.fillPoly(bg, polys, (120, 120, 120))
         elif polys and config.obstacle_outline:
             cv2.polylines(bg, polys, True, (90, 90, 90), 1, cv2.LINE_AA)
+        if config.legend:
+            draw_legend(bg, tuple(CLASS_COLOURS_BGR) if classes is None else classes)
         self.background = bg
 
     def px(self, xy_m: np.ndarray) -> np.ndarray:
@@ -107,6 +120,8 @@ class FrameRenderer:
         img = self.background.copy()
         if forecast is not None and len(forecast.valid):
             self._draw_forecast(img, forecast)
+        if st.plan is not None and np.isfinite(st.plan[:, :2]).all() and len(st.plan) > 1:
+            cv2.polylines(img, [np.round(self.px(st.plan[:, :2])).astype(np.int32)], False, PLAN_BGR, 2, cv2.LINE_AA)
         path = st.robot_path[:, :2]
         if len(path) > 1:
             cv2.polylines(img, [np.round(self.px(path)).astype(np.int32)], False, PATH_BGR, 2, cv2.LINE_AA)
@@ -126,6 +141,15 @@ class FrameRenderer:
         cv2.circle(img, c, max(rr, 4), (255, 255, 255), 1, cv2.LINE_AA)
         tip = rb[:2] + st.robot_radius_m * 1.6 * np.array([np.cos(rb[2]), np.sin(rb[2])])
         cv2.line(img, c, tuple(np.round(self.px(tip)).astype(int)), (0, 0, 0), 2, cv2.LINE_AA)
+        for x, y, fault in st.contacts:
+            colour = CONTACT_BGR if fault else CONTACT_OTHER_BGR
+            cv2.circle(img, c, max(rr, 4) + 6, colour, 3, cv2.LINE_AA)
+            cv2.line(img, c, tuple(np.round(self.px(np.array([x, y]))).astype(int)), colour, 2, cv2.LINE_AA)
+        if st.contacts:
+            label = "CONTACT (at fault)" if any(f for _, _, f in st.contacts) else "contact (not at fault)"
+            org = (8, img.shape[0] - 12) if not self.config.legend else (8, 44)
+            cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 4, cv2.LINE_AA)
+            cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, CONTACT_BGR, 2, cv2.LINE_AA)
         if self.config.hud:
             n = int(np.isfinite(st.agent_xy[:, 0]).sum()) if len(st.agent_xy) else 0
             text = f"{self.scene.scene_id}  t={st.time_s:5.1f}s  {st.crowd_mode}  agents={n}"
@@ -150,6 +174,33 @@ class FrameRenderer:
             cv2.polylines(overlay, lines, False, FORECAST_BGR, 2, cv2.LINE_AA)
             a = 0.15 + 0.75 * lvl / levels
             cv2.addWeighted(overlay, a, img, 1 - a, 0, dst=img)
+
+
+def draw_legend(img: np.ndarray, classes: tuple[str, ...]) -> None:
+    """A legend box in the bottom-left corner of a BGR image (drawn once, into the background)."""
+    items = [("robot", ROBOT_BGR, "disc"), ("goal", GOAL_BGR, "star"), ("path", PATH_BGR, "line"),
+             ("MPC plan", PLAN_BGR, "line"), ("forecast (alpha = prob.)", FORECAST_BGR, "line"),
+             ("contact (at fault)", CONTACT_BGR, "ring")]
+    items += [(str(c), CLASS_COLOURS_BGR.get(str(c), (128, 128, 128)), "disc") for c in classes]
+    row, font = 15, cv2.FONT_HERSHEY_SIMPLEX
+    w = 12 + 22 + max(cv2.getTextSize(t, font, 0.4, 1)[0][0] for t, _, _ in items)
+    h = 8 + row * len(items)
+    x0, y0 = 6, img.shape[0] - h - 6
+    if y0 < 0 or x0 + w > img.shape[1]:
+        return
+    box = img[y0:y0 + h, x0:x0 + w]
+    box[:] = (0.35 * box + 0.65 * 250).astype(np.uint8)
+    for i, (text, colour, kind) in enumerate(items):
+        cy, cx = y0 + 4 + row * i + row // 2, x0 + 14
+        if kind == "disc":
+            cv2.circle(img, (cx, cy), 5, colour, -1, cv2.LINE_AA)
+        elif kind == "ring":
+            cv2.circle(img, (cx, cy), 5, colour, 2, cv2.LINE_AA)
+        elif kind == "star":
+            cv2.drawMarker(img, (cx, cy), colour, cv2.MARKER_STAR, 10, 1, cv2.LINE_AA)
+        else:
+            cv2.line(img, (cx - 8, cy), (cx + 8, cy), colour, 2, cv2.LINE_AA)
+        cv2.putText(img, text, (cx + 14, cy + 4), font, 0.4, (30, 30, 30), 1, cv2.LINE_AA)
 
 
 def render_example(scene_id: str = "little_0", out_png: str | Path = "docs/frame.png", out_mp4: str | Path | None = None,
@@ -182,27 +233,36 @@ def render_example(scene_id: str = "little_0", out_png: str | Path = "docs/frame
     return out_png, mp4
 
 
-def record_frames(rec, scene: Scene, arrays: dict[str, np.ndarray], config: RenderConfig = RenderConfig()):
-    """Frames of a recorded episode (no re-simulation): agents, robot path, goal, and at each step the
-    forecast the controller could use then (the recorded modes)."""
-    renderer = FrameRenderer(scene, config)
+def record_frames(rec, scene: Scene, arrays: dict[str, np.ndarray], config: RenderConfig = RenderConfig(),
+                  steps: "list[int] | None" = None):
+    """Frames of a recorded episode (no re-simulation): agents, robot path, goal, the MPC's plan (when the
+    record kept plans), contacts in progress, and at each step the forecast the controller could use then
+    (the recorded modes). ``steps``: only these state indices (default 1..T, one frame per step)."""
     robot = rec.robot_array()
     xy, radii, classes = arrays["agent_xy"], arrays["agent_radius_m"], arrays["agent_classes"]
-    starts = np.concatenate([[0], np.cumsum(arrays["fc_rows"])])
+    renderer = FrameRenderer(scene, config, tuple(sorted({str(c) for c in classes})))
+    starts = np.concatenate([[0], np.cumsum(arrays["fc_rows"])]).astype(int)
+    col = {int(i): j for j, i in enumerate(arrays["agent_ids"])}
+    fc_col = np.array([col.get(int(i), len(col)) for i in arrays["fc_ids"]], int)  # len(col): the NaN column
+    xy_nan = np.concatenate([xy, np.full((len(xy), 1, 2), np.nan, xy.dtype)], 1)
+    plans = arrays.get("plans")
     mode = rec.meta.get("scenario", {}).get("crowd_mode", "")
-    for t in range(1, len(robot)):
+    goal, reacting = np.asarray(rec.goal, float), np.zeros(len(radii), bool)
+    for t in (range(1, len(robot)) if steps is None else steps):
         fc = None
         usable = np.flatnonzero(arrays["fc_available_step"] <= t - 1)
         if usable.size and arrays["fc_traj"].shape[1] > 0:
             f = usable[-1]
             a, b = starts[f], starts[f + 1]
-            step0 = xy[int(arrays["fc_step"][f])]
-            col = {int(i): j for j, i in enumerate(arrays["agent_ids"])}
-            cur = np.array([step0[col[int(i)]] if int(i) in col else [np.nan, np.nan] for i in arrays["fc_ids"][a:b]], float)
+            cur = xy_nan[int(arrays["fc_step"][f])][fc_col[a:b]]
             traj = np.concatenate([np.repeat(cur[:, None, None], arrays["fc_traj"].shape[1], 1), arrays["fc_traj"][a:b]], 2)
             fc = Forecast(traj, arrays["fc_prob"][a:b], np.zeros(b - a), np.ones(b - a, bool))
-        st = FrameState(float(rec.times_s[t]), robot[: t + 1], xy[t], radii, classes, np.zeros(len(radii), bool),
-                        np.asarray(rec.goal, float), rec.goal_tolerance_m, rec.robot_radius_m, mode)
+        now = float(rec.times_s[t])
+        touching = tuple((*(xy[t][col[c.agent_id]] if c.agent_id in col else robot[t, :2]), bool(c.at_fault))
+                         for c in rec.contacts if c.time_s <= now + 1e-9 and (c.end_s is None or now < c.end_s - 1e-9))
+        plan = plans[t - 1] if plans is not None and t - 1 < len(plans) else None
+        st = FrameState(now, robot[: t + 1], xy[t], radii, classes, reacting, goal, rec.goal_tolerance_m,
+                        rec.robot_radius_m, mode, plan, touching)
         yield renderer.draw_state(st, fc)
 
 
@@ -216,9 +276,12 @@ def scene_of_record(rec, data=None) -> Scene:
     return load_scene(sc.get("scene_id", rec.meta.get("scene_id")), data)
 
 
-def render_record_video(rec, out_mp4: str | Path, data=None) -> Path:
-    """An MP4 of a recorded episode, from its record and arrays sidecar."""
+def render_record_video(rec, out: str | Path, data=None, config: RenderConfig = RenderConfig(), codec: str = "h264",
+                        scene: Scene | None = None) -> Path:
+    """A browser-playable video (H.264 MP4 or VP9 WebM) of a recorded episode, from its record and arrays
+    sidecar (no re-simulation), one frame per step at real-time speed."""
     from testbed.runs.record import load_arrays
-    from testbed.video import write_mp4
+    from testbed.video import write_video
 
-    return write_mp4(record_frames(rec, scene_of_record(rec, data), load_arrays(rec)), out_mp4, fps=1.0 / rec.dt_s)
+    scene = scene if scene is not None else scene_of_record(rec, data)
+    return write_video(record_frames(rec, scene, load_arrays(rec), config), out, fps=1.0 / rec.dt_s, codec=codec)
