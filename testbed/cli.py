@@ -23,7 +23,9 @@ class RunOptions:
         data: SDD root (None: $LOOPCAST_SDD).
         episodes: episodes per scene, for scenario files that accept it.
         scenes: SDD videos, for scenario files that accept them.
-        video: also write one MP4 per forecaster (rendered from the record).
+        html: write index.html (tables, plots, episode browser, videos) at the end.
+        videos: worst episodes per forecaster with a video in index.html (0: thumbnails only).
+        video_codec: h264 (MP4) or vp9 (WebM). video: same as html (older command lines).
         latency: forecaster latency in the loop (none, measured, fixed).
         progress: show a progress bar; print_table: print the side-by-side table at the end.
         engine: local or ray; address: a Ray cluster (auto or HOST:PORT).
@@ -39,6 +41,9 @@ class RunOptions:
     episodes: int | None = None
     scenes: tuple[str, ...] | None = None
     video: bool = False
+    html: bool = True
+    videos: int = 5
+    video_codec: str = "h264"
     latency: str = "none"
     progress: bool = True
     print_table: bool = True
@@ -57,6 +62,7 @@ def run_sweep_files(paths: list[str], options: RunOptions = RunOptions()) -> dic
     (names, options, scenes, start/goal, time windows) before the first episode runs."""
     from testbed import plugins
     from testbed.runs.episode import EpisodeConfig
+    from testbed.runs.provenance import record_run
     from testbed.runs.report import markdown_table, summarize_run
     from testbed.runs.sweep import expand, run_sweep, validate_tasks
     from testbed.scenario.loader import file_hash, load_scenarios
@@ -74,38 +80,31 @@ def run_sweep_files(paths: list[str], options: RunOptions = RunOptions()) -> dic
                 tasks.extend(expand(str(path), file_hash(path), scenarios, names, ctrl, config))
     validate_tasks(tasks, o.data)
     out_dir = Path(o.out or Path("runs") / Path(paths[0]).stem)
+    record_run(out_dir, [str(p) for p in paths], o.data)
     t0 = time.perf_counter()
     ran = run_sweep(tasks, out_dir, workers=o.workers, data=o.data, progress=o.progress, engine=o.engine, address=o.address)
     wall = time.perf_counter() - t0
     summary = summarize_run(out_dir, o.data)
-    if o.video:
-        _videos(out_dir, o.data)
+    html = _html(out_dir, summary, o.data, o.videos, o.video_codec) if o.html or o.video else None
     if o.print_table:
         print(markdown_table(summary))
         print(f"\n{len(tasks)} episodes ({ran} run now, {len(tasks) - ran} already in {out_dir}) in {wall:.1f} s "
-              f"-> {out_dir}/summary.md", file=sys.stderr)
+              f"-> {out_dir}/summary.md" + (f", {html}" if html else ""), file=sys.stderr)
     return summary
 
 
-def _videos(out_dir: Path, data) -> None:
-    """One MP4 per forecaster of the first episode key, rendered from the record (no re-simulation)."""
-    from testbed.render import render_record_video
-    from testbed.runs.results import read_records
+def _html(out_dir: Path, summary: dict, data, videos: int, codec: str) -> Path:
+    """index.html with videos rendered from the records (no re-simulation; cached by key + record digest)."""
+    from testbed.runs.html_report import write_html_report
 
-    seen = set()
-    for rec in sorted(read_records(out_dir), key=lambda r: r.key):
-        fc = rec.meta.get("forecaster", "?")
-        if fc in seen or not rec.ok:
-            continue
-        seen.add(fc)
-        name = rec.meta.get("scenario", {}).get("name", "episode")
-        render_record_video(rec, out_dir / f"video_{fc.replace(':', '_')}_{name}.mp4", data)
+    return write_html_report(out_dir, summary, data, videos, codec)
 
 
 def _options(args: argparse.Namespace, **extra) -> RunOptions:
     return RunOptions(forecasters=tuple(args.forecaster) if args.forecaster else None, out=args.out, workers=args.workers,
                       data=args.data, episodes=args.episodes, scenes=tuple(args.scene) if args.scene else None,
-                      video=args.video, latency=args.latency, progress=not args.no_progress, engine=args.engine,
+                      video=args.video, html=not args.no_html, videos=args.videos, video_codec=args.video_codec,
+                      latency=args.latency, progress=not args.no_progress, engine=args.engine,
                       address=args.address, timeout_s=args.timeout_s, **extra)
 
 
@@ -124,9 +123,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from testbed.runs.report import markdown_table, summarize_run
 
-    print(markdown_table(summarize_run(args.run_dir, args.data, trajnet=not args.no_trajnet)))
-    if args.video:
-        _videos(Path(args.run_dir), args.data)
+    summary = summarize_run(args.run_dir, args.data, trajnet=not args.no_trajnet)
+    print(markdown_table(summary))
+    if args.html or args.video:
+        print(f"wrote {_html(Path(args.run_dir), summary, args.data, args.videos, args.video_codec)}", file=sys.stderr)
     return 0
 
 
@@ -146,6 +146,13 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _video_args(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--videos", type=int, default=5, metavar="N",
+                    help="index.html: videos of the N worst episodes per forecaster, each beside the same episode under the "
+                         "other forecasters (default 5; 0: thumbnails only)")
+    sp.add_argument("--video-codec", choices=("h264", "vp9"), default="h264", help="H.264 MP4 (default) or VP9 WebM")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="testbed", description="Closed-loop robot navigation among SDD crowds.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -160,7 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT (default: start a local Ray)")
         sp.add_argument("--timeout-s", type=float, default=None, help="wall-clock limit of one episode")
         sp.add_argument("--latency", choices=("none", "measured", "fixed"), default="none", help="forecaster latency in the loop")
-        sp.add_argument("--video", action="store_true", help="also write one MP4 per forecaster")
+        sp.add_argument("--video", action="store_true", help="same as the default: index.html with videos")
+        sp.add_argument("--no-html", action="store_true", help="do not write index.html at the end")
+        _video_args(sp)
         sp.add_argument("--no-progress", action="store_true")
         sp.add_argument("--data", default=None, help="SDD root (default: $LOOPCAST_SDD)")
 
@@ -183,7 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("report", help="rebuild tables and plots of a run folder from episodes.jsonl")
     sp.add_argument("run_dir")
     sp.add_argument("--no-trajnet", action="store_true", help="skip the TrajNet test columns")
-    sp.add_argument("--video", action="store_true", help="also write one MP4 per forecaster, from the records")
+    sp.add_argument("--html", action="store_true", help="also write index.html: tables, plots, episode browser, videos")
+    sp.add_argument("--video", action="store_true", help="same as --html (videos are rendered from the records)")
+    _video_args(sp)
     sp.add_argument("--data", default=None)
     sp.set_defaults(fn=_cmd_report)
 

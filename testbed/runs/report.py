@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from testbed.runs import provenance
 from testbed.runs.metrics import METRICS, Aggregate, aggregate, spearman
 from testbed.runs.record import EpisodeRecord
 from testbed.runs.results import read_records
@@ -67,7 +68,7 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
     summary["spearman_minade_vs_atfault"] = _spearman(rows)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     _write_csv(run_dir / "summary.csv", rows)
-    (run_dir / "summary.md").write_text(markdown_table(summary) + "\n")
+    (run_dir / "summary.md").write_text(provenance.header_md(run_dir, summary, data) + markdown_table(summary) + "\n")
     plot_run(run_dir, summary)
     return summary
 

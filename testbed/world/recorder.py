@@ -30,7 +30,7 @@ class RecorderConfig:
 
     radius_m: float = NEARBY_RADIUS_M
     keep_modes: int = 3
-    keep_plans: bool = False
+    keep_plans: bool = True
 
 
 class Recorder:
