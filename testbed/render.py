@@ -27,6 +27,7 @@ GOAL_BGR = (0, 110, 0)
 PATH_BGR = (20, 120, 20)
 FORECAST_BGR = (170, 40, 160)
 REACTING_BGR = (0, 230, 255)
+PANEL_PX, PANEL_TEXT_PX = 170, 116  # the side panel's width; its legend starts below the time and contact lines
 PLAN_BGR = (255, 200, 0)
 CONTACT_BGR = (0, 0, 255)
 CONTACT_OTHER_BGR = (0, 200, 255)
@@ -40,7 +41,9 @@ class RenderConfig:
         obstacle_outline: draw the obstacle polygons (thin grey) over SDD images.
         alpha_levels: forecast modes are blended in this many opacity levels (by probability).
         hud: draw the time / scene line.
-        legend: draw the legend (robot, goal, path, plan, forecast, contact, the agent classes shown).
+        legend: add a side panel on the right with the time line and the legend (robot, goal, path, plan,
+            forecast, contact, the agent classes shown), so nothing covers the scene (off: the frame is
+            exactly the scene, as the gymnasium env renders it).
     """
 
     max_side_px: int = 720
@@ -48,7 +51,7 @@ class RenderConfig:
     obstacle_outline: bool = True
     alpha_levels: int = 4
     hud: bool = True
-    legend: bool = True
+    legend: bool = False
 
 
 @dataclass(frozen=True)
@@ -97,7 +100,9 @@ class FrameRenderer:
         elif polys and config.obstacle_outline:
             cv2.polylines(bg, polys, True, (90, 90, 90), 1, cv2.LINE_AA)
         if config.legend:
-            draw_legend(bg, tuple(CLASS_COLOURS_BGR) if classes is None else classes)
+            panel = np.full((bg.shape[0], PANEL_PX, 3), 250, np.uint8)
+            draw_legend(panel, tuple(CLASS_COLOURS_BGR) if classes is None else classes, top=PANEL_TEXT_PX)
+            bg = np.concatenate([bg, panel], axis=1)
         self.background = bg
 
     def px(self, xy_m: np.ndarray) -> np.ndarray:
@@ -105,7 +110,7 @@ class FrameRenderer:
         return np.asarray(xy_m, float) / self.scene.meters_per_pixel * self.scale
 
     def _r(self, radius_m: float) -> int:
-        return max(2, int(round(radius_m / self.scene.meters_per_pixel * self.scale)))
+        return max(3, int(round(radius_m / self.scene.meters_per_pixel * self.scale)))
 
     def draw(self, world, forecast: Forecast | None = None) -> np.ndarray:
         """RGB uint8 [H, W, 3] of a live world now (path from ``world.recorder``, forecast faded by probability)."""
@@ -145,12 +150,13 @@ class FrameRenderer:
             colour = CONTACT_BGR if fault else CONTACT_OTHER_BGR
             cv2.circle(img, c, max(rr, 4) + 6, colour, 3, cv2.LINE_AA)
             cv2.line(img, c, tuple(np.round(self.px(np.array([x, y]))).astype(int)), colour, 2, cv2.LINE_AA)
-        if st.contacts:
+        if self.config.legend:
+            self._draw_panel_text(img, st)
+        elif st.contacts:
             label = "CONTACT (at fault)" if any(f for _, _, f in st.contacts) else "contact (not at fault)"
-            org = (8, img.shape[0] - 12) if not self.config.legend else (8, 44)
-            cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 4, cv2.LINE_AA)
-            cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, CONTACT_BGR, 2, cv2.LINE_AA)
-        if self.config.hud:
+            cv2.putText(img, label, (8, 44), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 4, cv2.LINE_AA)
+            cv2.putText(img, label, (8, 44), cv2.FONT_HERSHEY_SIMPLEX, 0.6, CONTACT_BGR, 2, cv2.LINE_AA)
+        if self.config.hud and not self.config.legend:
             n = int(np.isfinite(st.agent_xy[:, 0]).sum()) if len(st.agent_xy) else 0
             text = f"{self.scene.scene_id}  t={st.time_s:5.1f}s  {st.crowd_mode}  agents={n}"
             if self.scene.image is not None:  # white on a dark outline over photos, dark grey on the plaza
@@ -158,6 +164,18 @@ class FrameRenderer:
             cv2.putText(img, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
                         (255, 255, 255) if self.scene.image is not None else (60, 60, 60), 1, cv2.LINE_AA)
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+    def _draw_panel_text(self, img: np.ndarray, st: "FrameState") -> None:
+        x0, font = img.shape[1] - PANEL_PX + 8, cv2.FONT_HERSHEY_SIMPLEX
+        n = int(np.isfinite(st.agent_xy[:, 0]).sum()) if len(st.agent_xy) else 0
+        lines = [(str(self.scene.scene_id), 0.45), (f"t = {st.time_s:5.1f} s", 0.55), (f"{st.crowd_mode}, agents {n}", 0.4)]
+        for i, (text, size) in enumerate(lines if self.config.hud else []):
+            cv2.putText(img, text, (x0, 18 + 20 * i), font, size, (40, 40, 40), 1, cv2.LINE_AA)
+        if st.contacts:
+            fault = any(f for _, _, f in st.contacts)
+            cv2.putText(img, "CONTACT" if fault else "contact", (x0, 86), font, 0.6, CONTACT_BGR if fault else CONTACT_OTHER_BGR,
+                        2, cv2.LINE_AA)
+            cv2.putText(img, "at fault" if fault else "not at fault", (x0, 104), font, 0.45, (40, 40, 40), 1, cv2.LINE_AA)
 
     def _draw_forecast(self, img: np.ndarray, fc: Forecast) -> None:
         prob = np.asarray(fc.probabilities, float)
@@ -170,14 +188,20 @@ class FrameRenderer:
             lines = [np.round(self.px(traj[m, k])).astype(np.int32) for m, k in sel if np.isfinite(traj[m, k]).all()]
             if not lines:
                 continue
-            overlay = img.copy()
-            cv2.polylines(overlay, lines, False, FORECAST_BGR, 2, cv2.LINE_AA)
+            pts = np.concatenate(lines)  # blend only the lines' bounding box (a whole-frame blend per level is slow)
+            x0, y0 = np.clip(pts.min(0) - 3, 0, None)
+            x1, y1 = np.minimum(pts.max(0) + 4, (img.shape[1], img.shape[0]))
+            if x1 <= x0 or y1 <= y0:
+                continue
+            roi = img[y0:y1, x0:x1]
+            overlay = roi.copy()
+            cv2.polylines(overlay, [ln - (x0, y0) for ln in lines], False, FORECAST_BGR, 2, cv2.LINE_AA)
             a = 0.15 + 0.75 * lvl / levels
-            cv2.addWeighted(overlay, a, img, 1 - a, 0, dst=img)
+            cv2.addWeighted(overlay, a, roi, 1 - a, 0, dst=roi)
 
 
-def draw_legend(img: np.ndarray, classes: tuple[str, ...]) -> None:
-    """A legend box in the bottom-left corner of a BGR image (drawn once, into the background)."""
+def draw_legend(img: np.ndarray, classes: tuple[str, ...], top: int = 0) -> None:
+    """The legend, drawn into a BGR panel from row ``top`` (once, into the renderer's background)."""
     items = [("robot", ROBOT_BGR, "disc"), ("goal", GOAL_BGR, "star"), ("path", PATH_BGR, "line"),
              ("MPC plan", PLAN_BGR, "line"), ("forecast (alpha = prob.)", FORECAST_BGR, "line"),
              ("contact (at fault)", CONTACT_BGR, "ring")]
@@ -185,11 +209,9 @@ def draw_legend(img: np.ndarray, classes: tuple[str, ...]) -> None:
     row, font = 15, cv2.FONT_HERSHEY_SIMPLEX
     w = 12 + 22 + max(cv2.getTextSize(t, font, 0.4, 1)[0][0] for t, _, _ in items)
     h = 8 + row * len(items)
-    x0, y0 = 6, img.shape[0] - h - 6
-    if y0 < 0 or x0 + w > img.shape[1]:
+    x0, y0 = 0, top
+    if y0 + h > img.shape[0] or x0 + w > img.shape[1] + 8:
         return
-    box = img[y0:y0 + h, x0:x0 + w]
-    box[:] = (0.35 * box + 0.65 * 250).astype(np.uint8)
     for i, (text, colour, kind) in enumerate(items):
         cy, cx = y0 + 4 + row * i + row // 2, x0 + 14
         if kind == "disc":
@@ -219,7 +241,7 @@ def render_example(scene_id: str = "little_0", out_png: str | Path = "docs/frame
 
     scenario = busiest_line(scene_id, data, duration_s=max(seconds, 1.0))
     episode = Episode(scenario, load_forecaster("cv-noise", k=3), load_controller("straight"), data)
-    renderer = FrameRenderer(episode.world.scene)
+    renderer = FrameRenderer(episode.world.scene, RenderConfig(legend=True))
     frames, mid = [], None
     while not episode.done:
         episode.step()

@@ -24,8 +24,8 @@ from testbed.runs.metrics import METRICS
 from testbed.runs.record import EpisodeRecord, load_arrays
 from testbed.video import video_suffix, write_video
 
-RENDER_VERSION = "1"  # bump when frames change, so cached videos are rendered again
-VIDEO_CONFIG = RenderConfig(max_side_px=480)
+RENDER_VERSION = "2"  # bump when frames change, so cached videos are rendered again
+VIDEO_CONFIG = RenderConfig(max_side_px=540, legend=True)
 THUMB_CONFIG = RenderConfig(max_side_px=200, hud=False, legend=False)
 VIDEOS_DIR, THUMBS_DIR = "videos", "thumbs"
 OUTCOMES = ("at-fault contact", "contact", "timeout", "success", "failed")  # worst first

@@ -105,10 +105,10 @@ def test_render_with_forecast_and_video(tmp_path):
 
 
 def test_render_example_synthetic(tmp_path):
-    from testbed.render import render_example
+    from testbed.render import PANEL_PX, render_example
 
     png, mp4 = render_example("synthetic", tmp_path / "f.png", tmp_path / "f.mp4", seconds=2.0)
-    assert cv2.imread(str(png)).shape == (720, 720, 3) and mp4.stat().st_size > 1000
+    assert cv2.imread(str(png)).shape == (720, 720 + PANEL_PX, 3) and mp4.stat().st_size > 1000  # + the legend panel
 
 
 @pytest.mark.sdd
