@@ -38,7 +38,7 @@ def test_report_writes_table_csv_and_plots(small_run):
     md = (small_run / "summary.md").read_text().splitlines()
     rows = [line for line in md if line.startswith("| static") or line.startswith("| cv")]
     assert len(rows) == 2
-    assert "min TTC s" in md[0]
+    assert "min TTC s" in next(line for line in md if line.startswith("| forecaster"))  # after the provenance header
     with open(small_run / "summary.csv") as fh:
         table = list(csv.DictReader(fh))
     assert [r["forecaster"] for r in table] == ["static", "cv"] and "min_ttc_s" in table[0]
