@@ -52,9 +52,12 @@ def wait_for(driver, script: str, timeout_s: float = 20.0):
 
 
 def screenshot(driver, index: Path, out_png: Path) -> None:
-    """A full-page screenshot of the page (the window is grown to the page height, at most 4000 px)."""
+    """A full-page screenshot of the page (the window is grown to the page height, at most 4000 px), with
+    the videos shown two thirds of the way in (where the worst episodes have their contacts, more often than at t=0)."""
     driver.get(index.resolve().as_uri())
     wait_for(driver, "Array.from(document.querySelectorAll('video')).every(v => v.readyState >= 2)")
+    driver.execute_script("document.querySelectorAll('video').forEach(v => { v.currentTime = v.duration * 0.67; })")
+    wait_for(driver, "Array.from(document.querySelectorAll('video')).every(v => !v.seeking && v.readyState >= 2)")
     height = min(int(driver.execute_script("return document.body.scrollHeight")) + 40, 4000)
     driver.set_window_size(1400, height)
     time.sleep(0.5)
