@@ -102,10 +102,10 @@ class MediaCache:
     rendered: int = 0
 
     def __post_init__(self) -> None:
-        self._scenes: dict[str, object] = {}
+        self._scenes: dict[tuple[str, str], object] = {}  # (scene id, synthetic plaza)
 
     def _scene(self, rec: EpisodeRecord):
-        sid = rec.meta.get("scene_id", "")
+        sid = (rec.meta.get("scene_id", ""), json.dumps(rec.meta.get("scenario", {}).get("synthetic"), sort_keys=True))
         if sid not in self._scenes:
             self._scenes[sid] = scene_of_record(rec, self.data)
         return self._scenes[sid]

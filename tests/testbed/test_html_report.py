@@ -108,3 +108,12 @@ def test_provenance_in_summaries(run_dir):
     assert md.startswith("# loopcast run report") and "- machine: " in md and "circle_crossing.py" in md
     html = (run_dir / "index.html").read_text()
     assert prov["machine"] in html.replace("&middot;", "·")
+
+
+def test_cli_report_html_flags(run_dir):
+    from testbed.cli import main
+
+    assert main(["report", str(run_dir), "--html", "--videos", "0", "--no-trajnet"]) == 0
+    html = (run_dir / "index.html").read_text()
+    assert "<video" not in html and html.count('class="thumb"') == 4
+    assert "- this report: `" in (run_dir / "summary.md").read_text()
