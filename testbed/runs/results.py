@@ -5,12 +5,58 @@ from __future__ import annotations
 import json
 import os
 import warnings
+from contextlib import contextmanager
 from dataclasses import replace
+from typing import Iterator
 from pathlib import Path
 
 from testbed.runs.record import EpisodeRecord, write_arrays
 
 EPISODES_FILE = "episodes.jsonl"
+LOCK_FILE = ".lock"
+
+
+class RunFolderBusy(RuntimeError):
+    """Another live run is writing to this run folder."""
+
+
+@contextmanager
+def run_lock(run_dir: Path) -> Iterator[Path]:
+    """Keep two runs out of one folder: ``<run_dir>/.lock`` holds the running process's pid. A lock
+    left by a process that no longer exists (killed with SIGKILL) is taken over, with a warning."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / LOCK_FILE
+    while True:
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            break
+        except FileExistsError:
+            try:
+                pid = int(path.read_text().strip() or "0")
+            except (OSError, ValueError):
+                pid = 0
+            if pid > 0 and _alive(pid):
+                raise RunFolderBusy(f"{run_dir} is in use by another run (pid {pid}, see {path}); wait for it, "
+                                    f"or give another --out") from None
+            warnings.warn(f"{path}: taking over the lock of a run that is no longer running (pid {pid})", stacklevel=3)
+            path.unlink(missing_ok=True)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(str(os.getpid()))
+    try:
+        yield path
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def append_record(run_dir: Path, rec: EpisodeRecord) -> EpisodeRecord:

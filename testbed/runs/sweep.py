@@ -19,7 +19,7 @@ from typing import Iterable
 from testbed import plugins
 from testbed.runs.episode import EpisodeConfig, episode_key, record_base, run_episode, scenario_digest, scenario_meta
 from testbed.runs.record import EpisodeRecord
-from testbed.runs.results import append_record, finished_keys
+from testbed.runs.results import append_record, finished_keys, run_lock
 from testbed.scenario.spec import Scenario
 
 
@@ -130,6 +130,12 @@ def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, d
                              f"{t.scenario_file} (scenario names must be unique per file)")
         seen.add(t.key)
     run_dir = Path(run_dir)
+    with run_lock(run_dir):
+        return _run_unlocked(tasks, run_dir, workers, data, progress, retry_failed, engine, address)
+
+
+def _run_unlocked(tasks: list[EpisodeTask], run_dir: Path, workers: int, data: str | None, progress: bool,
+                  retry_failed: bool, engine: str, address: str | None) -> int:
     done = finished_keys(run_dir, retry_failed)
     todo = [t for t in tasks if t.key not in done or done[t.key] not in (None, scenario_digest(t.scenario, t.config))]
     bar = _progress(len(tasks), len(tasks) - len(todo), progress)

@@ -85,3 +85,24 @@ def test_bad_engine_and_duplicate_keys(tmp_path):
         run_sweep(tasks, tmp_path, engine="spark")
     with pytest.raises(ValueError, match="not unique"):
         run_sweep(tasks + tasks, tmp_path)
+
+
+def test_a_second_run_cannot_share_a_live_run_folder(tmp_path):
+    import subprocess
+    import sys
+
+    from testbed.runs.results import LOCK_FILE, RunFolderBusy, run_lock
+
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        (tmp_path / LOCK_FILE).write_text(str(live.pid))
+        with pytest.raises(RunFolderBusy, match=rf"in use by another run \(pid {live.pid}"):
+            with run_lock(tmp_path):
+                pass
+    finally:
+        live.kill()
+        live.wait()
+    with pytest.warns(UserWarning, match="no longer running"):  # the holder died (SIGKILL): its lock is taken over
+        with run_lock(tmp_path) as lock:
+            assert lock.read_text() == str(__import__("os").getpid())
+    assert not (tmp_path / LOCK_FILE).exists()
