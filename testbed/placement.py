@@ -1,34 +1,110 @@
-"""Scenario construction helpers, in one place: the circle crossing, robot crossings of an SDD crowd's
-dominant flow, the busiest clear line of a scene, and a free standing point."""
+"""Scenario construction helpers, in one place: interaction-rich episode families on any annotated video
+(crossings of the local flow, counter-flow and along-flow runs, each anchored on a logged agent), the
+circle crossing, the busiest clear line of a scene, and a free standing point."""
 
 from __future__ import annotations
 
 import math
+import warnings
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from forecaster.constants import RAW_FPS
-from forecaster.data.annotations import load_annotations, resample
-from testbed.control.global_path import GlobalPlanner, build_cost_grid
+from forecaster.data.annotations import resample
+from testbed.runs.encounters import CRUISE_SPEED_MPS
 from testbed.scenario.spec import Scenario, SyntheticCrowd
 from testbed.world.crowd import AgentTracks, tracks_from_annotations
+from testbed.world.recorder import segment_distance
 from testbed.world.scene import Scene, clearance_map, free_points
 
 MOVING_SPEED_MPS = 0.3
 
 
-@dataclass(frozen=True)
-class Crossing:
-    """One robot crossing. Attributes: start_s (video time), duration_s, start (x, y, θ) m, goal (x, y) m,
-    flow_rad (dominant flow axis)."""
+FAMILIES = ("crossing", "counter", "along")
 
+
+@dataclass(frozen=True)
+class LoggedAgents:
+    """A video's agents on a 0.4 s grid, for placement. Attributes: positions_m [A, T, 2] (NaN where absent),
+    times_s [T], ids [A], classes [A], radius_m [A]; first_s / last_s: the annotated span (on the grid)."""
+
+    positions_m: np.ndarray
+    times_s: np.ndarray
+    ids: np.ndarray
+    classes: np.ndarray
+    radius_m: np.ndarray
+    first_s: float
+    last_s: float
+
+    @property
+    def dt_s(self) -> float:
+        return float(self.times_s[1] - self.times_s[0]) if len(self.times_s) > 1 else 0.4
+
+
+def logged_agents(scene_id: str, data, scene: Scene) -> LoggedAgents:
+    """The raw annotations of ``scene_id`` resampled at 0.4 s, in metres."""
+    from forecaster.data.root import resolve_data_root
+    from testbed.world.crowd import CrowdParams
+    from testbed.world.sources import cached_annotations
+
+    ann = cached_annotations(scene_id, resolve_data_root(data))
+    tracks = resample(ann, 0.4)
+    first_s = float(np.ceil(float(ann.frame.min()) / RAW_FPS / 0.4 - 1e-9) * 0.4)
+    return LoggedAgents(tracks.positions_px * scene.meters_per_pixel, tracks.times_s, tracks.track_id.astype(int),
+                        tracks.label.astype(str), CrowdParams().radius_of(tracks.label), first_s, float(tracks.times_s[-1]))
+
+
+@dataclass(frozen=True)
+class PlacementConfig:
+    """How episodes are placed (see ``place_episodes``).
+
+    Attributes:
+        length_m: start-goal distance; shorter ones (down to ``min_length_m``) are tried where it does not fit.
+        clearance_m: start and goal at least this far from obstacles; the straight line between them keeps
+            ``line_clearance_m`` (so the grid planner's path exists: the line itself).
+        start_gap_m: no agent within this surface distance of the robot's start at the start time.
+        tries: anchor samples tried per family and slot before the family is given up for that slot.
+        meet_fraction: the robot's nominal path reaches the anchor after this fraction of its length (range).
+        flow_radius_m / flow_window_s: the local dominant flow is taken over agents this near the meeting point.
+        anchor_speed_mps: anchors are agents at least this fast at the meeting time.
+        min_duration_s: the shortest episode (a shorter recording yields no episode).
+    """
+
+    length_m: float = 12.0
+    min_length_m: float = 8.0
+    clearance_m: float = 0.8
+    line_clearance_m: float = 0.5
+    start_gap_m: float = 1.0
+    tries: int = 60
+    meet_fraction: tuple[float, float] = (0.3, 0.6)
+    flow_radius_m: float = 6.0
+    flow_window_s: float = 4.0
+    anchor_speed_mps: float = 0.5
+    min_duration_s: float = 12.0
+
+
+@dataclass(frozen=True)
+class Placement:
+    """One placed episode. Attributes: slot (index of the slot it fills), family (one of ``FAMILIES``),
+    start_s (video time), duration_s, start (x, y, θ) m, goal (x, y) m, flow_rad (the local flow axis),
+    anchor_id (the logged agent the nominal path meets), meet_s (episode time of that meeting)."""
+
+    slot: int
+    family: str
     start_s: float
     duration_s: float
     start: tuple[float, float, float]
     goal: tuple[float, float]
     flow_rad: float
+    anchor_id: int
+    meet_s: float
+
+
+class PlacementWarning(UserWarning):
+    """A slot that could not be placed (skipped; the run goes on and the report counts it)."""
 
 
 def dominant_flow(velocities: np.ndarray) -> float:
@@ -48,67 +124,150 @@ def _clear(scene: Scene, p: np.ndarray, radius_m: float) -> bool:
     return bool(scene.is_walkable(p[None]).all() and scene.is_walkable(ring).all())
 
 
-def crossings(scene: Scene, scene_id: str, data, n: int, duration_s: float, seed: int = 0,
-              length_m: float = 12.0, n_start_times: int = 3, clearance_m: float = 0.8,
-              min_duration_s: float = 12.0) -> list[Crossing]:
-    """``n`` crossings over ``n_start_times`` start times spread across the recording, seeded.
-
-    Recordings shorter than ``duration_s`` (quad_*: 17 s) get one start time and the whole
-    annotated span as the episode (at least ``min_duration_s``).
-
-    Each crossing is a ``length_m`` segment perpendicular to the window's dominant flow, centred on
-    a point where agents actually walk in that window, with both ends walkable (with clearance)
-    and no agent within 1.5 m of the start at the start time, and a collision-free grid path between
-    them for a disc of ``clearance_m / 2`` (the MPC's global planner) — a wall between start and goal
-    would make the episode unwinnable.
-    """
-    ann = load_annotations(scene_id, data)
-    mpp = scene.meters_per_pixel
-    tracks = resample(ann, 0.4)
-    pos = tracks.positions_px * mpp
-    first_s = float(ann.frame.min()) / 30.0
-    first_s = float(np.ceil(first_s / 0.4) * 0.4)  # on the 0.4 s grid, inside the annotated span
-    last_s = float(tracks.times_s[-1])
-    if last_s - first_s < duration_s:
-        duration_s = float(np.floor((last_s - first_s - 0.1) * 10) / 10)
-        n_start_times = 1
+def fit_duration(scene_id: str, agents: LoggedAgents, duration_s: float, min_duration_s: float) -> float:
+    """``duration_s``, or the whole annotated span when the recording is shorter (quad_*: 17 s)."""
+    span = agents.last_s - agents.first_s
+    if span < duration_s:
+        duration_s = float(np.floor((span - 0.1) * 10) / 10)
     if duration_s < min_duration_s:
-        raise ValueError(f"scene {scene_id}: the recording spans {first_s:.1f}-{last_s:.1f} s, shorter than "
-                         f"the shortest episode ({min_duration_s} s)")
-    starts = np.linspace(first_s, last_s - duration_s, n_start_times) if n_start_times > 1 else np.array([first_s])
-    starts = np.floor(starts / 0.4 + 1e-9) * 0.4
-    rng = np.random.default_rng(seed)
-    grid = build_cost_grid(scene, 0.2, clearance_m / 2)
-    out: list[Crossing] = []
+        raise ValueError(f"scene {scene_id}: the recording spans {agents.first_s:.1f}-{agents.last_s:.1f} s, shorter "
+                         f"than the shortest episode ({min_duration_s} s): no episode can be placed")
+    return duration_s
+
+
+def place_episodes(scene: Scene, agents: LoggedAgents, n: int, duration_s: float, families: tuple[str, ...] = ("crossing",),
+                   fallback: tuple[str, ...] = ("counter", "along"), seed: int = 0,
+                   config: PlacementConfig = PlacementConfig()) -> list[Placement]:
+    """``n`` slots of interaction-rich episodes on any scene with logged agents, seeded per slot (slot j is the
+    same whatever ``n``, so a run can be extended and resumes).
+
+    Each slot is anchored on a logged agent that moves at some time of the recording (so start times fall where
+    agents are): the robot's nominal path (straight, at ``CRUISE_SPEED_MPS``; testbed/runs/encounters.py) is
+    placed to reach that agent's position at that time, after 30-60 % of its length, in the slot's family:
+
+    * ``crossing``: perpendicular to the local dominant flow (agents within 6 m and 4 s of the meeting);
+    * ``counter``: against the anchor's heading (head-on, counter-flow along a corridor);
+    * ``along``: with the anchor's heading (along-flow: overtaking or being overtaken).
+
+    Slot j tries ``families[j % len(families)]`` first, then the others and ``fallback``. A placement needs a
+    walkable start and goal with clearance, a clear straight line between them (``length_m``, or shorter down to
+    ``min_length_m``: corridors), the window inside the annotated span and no agent near the start. A slot that
+    fits nowhere is skipped with one ``PlacementWarning``; a scene where no slot fits raises ValueError naming it.
+    """
+    unknown = sorted(set(families + fallback) - set(FAMILIES))
+    if unknown or not families:
+        raise ValueError(f"place_episodes: families must be among {FAMILIES}, got {families} + fallback {fallback}")
+    duration_s = fit_duration(scene.scene_id, agents, duration_s, config.min_duration_s)
+    ctx = _Context(scene, agents, duration_s, config)
+    if len(ctx.samples) == 0:
+        raise ValueError(f"scene {scene.scene_id}: no agent moves faster than {config.anchor_speed_mps} m/s early enough "
+                         f"in the recording ({agents.first_s:.1f}-{agents.last_s:.1f} s): no episode can be placed")
+    out, skipped = [], Counter()
     for j in range(n):
-        s = float(starts[j % len(starts)])
-        i0, i1 = int(round(s / 0.4)), int(round((s + duration_s) / 0.4))
-        win = pos[:, i0:i1 + 1]
-        vel = np.diff(win, axis=1).reshape(-1, 2) / 0.4
-        vel = vel[np.isfinite(vel).all(axis=1)]
-        flow = dominant_flow(vel)
-        pts = win.reshape(-1, 2)
-        pts = pts[np.isfinite(pts).all(axis=1)]
-        now = pos[:, i0]
-        now = now[np.isfinite(now).all(axis=1)]
-        perp = np.array([-np.sin(flow), np.cos(flow)])
-        for _ in range(200):
-            if len(pts) == 0:
-                break
-            centre = pts[rng.integers(len(pts))] + rng.normal(0.0, 1.0, 2)
-            sign = 1.0 if rng.random() < 0.5 else -1.0
-            a, b = centre - sign * perp * length_m / 2, centre + sign * perp * length_m / 2
-            if not (_clear(scene, a, clearance_m) and _clear(scene, b, clearance_m)):
-                continue
-            if len(now) and np.min(np.linalg.norm(now - a, axis=1)) < 1.5:
-                continue
-            if not GlobalPlanner(grid, b).path_from(a).found:
-                continue
-            heading = float(np.arctan2(*(b - a)[::-1]))
-            out.append(Crossing(s, duration_s, (float(a[0]), float(a[1]), heading), (float(b[0]), float(b[1])), flow))
-            break
-        else:
-            raise ValueError(f"scene {scene_id}: no walkable {length_m} m crossing found at t={s:.1f} s after 200 tries")
+        rng = np.random.default_rng([seed, j])
+        first = families[j % len(families)]
+        order = [first] + [f for f in dict.fromkeys(families + fallback) if f != first]
+        reasons: Counter = Counter()
+        placed = next((p for fam in order if (p := ctx.place(j, fam, rng, reasons)) is not None), None)
+        if placed is None:
+            skipped.update(reasons)
+            warnings.warn(PlacementWarning(f"scene {scene.scene_id}: slot {j} skipped: no {'/'.join(order)} episode in "
+                                           f"{config.tries} tries each (mostly: {reasons.most_common(1)[0][0]})"), stacklevel=2)
+            continue
+        out.append(placed)
+    if not out:
+        raise ValueError(f"scene {scene.scene_id}: no episode could be placed in any of {n} slots "
+                         f"(reasons: {dict(skipped.most_common(3))})")
+    return out
+
+
+class _Context:
+    """Per-scene precomputation for ``place_episodes`` (clearance map, velocities, anchor samples)."""
+
+    def __init__(self, scene: Scene, agents: LoggedAgents, duration_s: float, config: PlacementConfig) -> None:
+        self.scene, self.agents, self.duration_s, self.c = scene, agents, duration_s, config
+        self.clear = clearance_map(scene)
+        dt = agents.dt_s
+        pos = agents.positions_m
+        vel = np.full_like(pos, np.nan)
+        if pos.shape[1] > 2:
+            vel[:, 1:-1] = (pos[:, 2:] - pos[:, :-2]) / (2 * dt)
+        self.pos, self.vel = pos, vel
+        speed = np.linalg.norm(vel, axis=2)
+        t = agents.times_s[None, :]
+        feasible = (t >= agents.first_s + 0.1 * config.min_length_m / CRUISE_SPEED_MPS)
+        feasible &= t <= agents.last_s - duration_s + 0.9 * config.length_m / CRUISE_SPEED_MPS
+        self.samples = np.argwhere((speed >= config.anchor_speed_mps) & feasible & np.isfinite(speed))
+
+    def place(self, slot: int, family: str, rng: np.random.Generator, reasons: Counter) -> Placement | None:
+        for _ in range(self.c.tries):
+            i, k = self.samples[rng.integers(len(self.samples))]
+            d, flow = self._direction(family, int(i), int(k), rng)
+            for length in np.linspace(self.c.length_m, self.c.min_length_m, 3):
+                p = self._try(slot, family, int(i), int(k), d, flow, float(length), rng, reasons)
+                if p is not None:
+                    return p
+        return None
+
+    def _direction(self, family: str, i: int, k: int, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+        v = self.vel[i, k]
+        heading = v / np.linalg.norm(v)
+        if family == "counter":
+            return -heading, float(np.arctan2(v[1], v[0]))
+        if family == "along":
+            return heading, float(np.arctan2(v[1], v[0]))
+        w = int(round(self.c.flow_window_s / self.agents.dt_s))
+        pos, vel = self.pos[:, max(k - w, 0):k + w + 1], self.vel[:, max(k - w, 0):k + w + 1]
+        near = np.linalg.norm(pos - self.pos[i, k], axis=2) <= self.c.flow_radius_m
+        local = vel[near & np.isfinite(vel).all(axis=2)]
+        flow = dominant_flow(local) if len(local) >= 3 else float(np.arctan2(v[1], v[0]))
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        return sign * np.array([-np.sin(flow), np.cos(flow)]), flow
+
+    def _try(self, slot: int, family: str, i: int, k: int, d: np.ndarray, flow: float, length: float,
+             rng: np.random.Generator, reasons: Counter) -> Placement | None:
+        a_ = self.agents
+        t_abs = float(a_.times_s[k])
+        lead = rng.uniform(*self.c.meet_fraction) * length / CRUISE_SPEED_MPS
+        t0 = float(np.clip(np.floor((t_abs - lead) / 0.4 + 1e-9) * 0.4, a_.first_s, a_.last_s - self.duration_s))
+        t0 = float(np.round(t0, 6))
+        lead = t_abs - t0
+        if not 0.1 * length <= lead * CRUISE_SPEED_MPS <= 0.9 * length:
+            reasons["the meeting falls outside the time window"] += 1
+            return None
+        a = self.pos[i, k] - d * CRUISE_SPEED_MPS * lead
+        b = a + d * length
+        if not (_clear(self.scene, a, self.c.clearance_m) and _clear(self.scene, b, self.c.clearance_m)):
+            reasons["start or goal not walkable with clearance"] += 1
+            return None
+        line = a + np.linspace(0.0, 1.0, int(length / 0.2) + 1)[:, None] * (b - a)
+        px = np.floor(self.scene.to_pixels(line)).astype(int)
+        if np.min(self.clear[px[:, 1], px[:, 0]]) < self.c.line_clearance_m:
+            reasons["the straight line hits an obstacle"] += 1
+            return None
+        k0 = int(round((t0 - a_.times_s[0]) / a_.dt_s))
+        now = self.pos[:, k0]
+        ok = np.isfinite(now).all(axis=1)
+        gap = np.linalg.norm(now[ok] - a, axis=1) - a_.radius_m[ok] - 0.3
+        if len(gap) and gap.min() < self.c.start_gap_m:
+            reasons["an agent stands at the start"] += 1
+            return None
+        heading = float(np.arctan2(d[1], d[0]))
+        return Placement(slot, family, t0, self.duration_s, (float(a[0]), float(a[1]), heading), (float(b[0]), float(b[1])),
+                         flow, int(a_.ids[i]), float(lead))
+
+
+def placed_scenarios(scene_id: str, data, episodes: int, duration_s: float, families: tuple[str, ...],
+                     fallback: tuple[str, ...], seed: int = 0, crowd_mode: str = "replay") -> list[Scenario]:
+    """``place_episodes`` on one SDD video as Scenarios named ``<scene>_<slot>_<family>`` (raw annotations)."""
+    from testbed.world.scene import load_scene
+
+    scene = load_scene(scene_id, data)
+    out = []
+    for p in place_episodes(scene, logged_agents(scene_id, data, scene), episodes, duration_s, families, fallback, seed):
+        out.append(Scenario(name=f"{scene_id}_{p.slot:03d}_{p.family}", scene_id=scene_id, agent_source="annotations",
+                            start_s=p.start_s, duration_s=p.duration_s, robot_start=p.start, goal=p.goal,
+                            crowd_mode=crowd_mode, seed=seed + p.slot))
     return out
 
 
@@ -184,10 +343,3 @@ def busiest_line(scene_id: str = "little_0", data: str | Path | None = None, dur
     return Scenario(name=f"{scene_id}_default", scene_id=scene_id, start_s=start_s, duration_s=duration_s,
                     robot_start=(float(s[0]), float(s[1]), heading), goal=(float(g[0]), float(g[1])),
                     crowd_mode=crowd_mode, controller=controller)
-
-
-def segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance of points p [N, 2] to the segment a-b."""
-    ab = b - a
-    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)

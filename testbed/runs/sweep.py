@@ -38,10 +38,12 @@ class EpisodeTask:
 
 def expand(scenario_file: str, scenario_hash: str, scenarios: Iterable[Scenario], forecasters: Iterable[str],
            controller: str | None = None, config: EpisodeConfig = EpisodeConfig()) -> list[EpisodeTask]:
-    """Every forecaster runs the identical scenarios (same starts, goals, seeds, windows)."""
+    """Every forecaster runs the identical scenarios (same starts, goals, seeds, windows). Scenario-major order:
+    a run stopped early (or extended later) has every forecaster on the same episodes, ready to pair."""
     tasks = []
-    for fc in forecasters:
-        for s in scenarios:
+    forecasters = list(forecasters)
+    for s in scenarios:
+        for fc in forecasters:
             ctrl = controller or s.controller
             tasks.append(EpisodeTask(episode_key(scenario_file, s, fc, ctrl), s, fc, ctrl, scenario_file, scenario_hash, config))
     return tasks

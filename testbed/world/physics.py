@@ -120,7 +120,8 @@ class World:
         self._active: set[tuple[str, int]] = set()
         self._last = self._distances()
         self.recorder = Recorder({int(i): str(c) for i, c in zip(crowd.ids, crowd.classes)},
-                                 {int(i): float(r) for i, r in zip(crowd.ids, crowd.radius_m)}, recorder)
+                                 {int(i): float(r) for i, r in zip(crowd.ids, crowd.radius_m)}, recorder,
+                                 path=(tuple(scenario.robot_start[:2]), tuple(scenario.goal)))
         self._record_state()
 
     # ----- pymunk -------------------------------------------------------------------------

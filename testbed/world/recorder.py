@@ -18,6 +18,7 @@ from testbed.world.contacts import Contact
 from testbed.world.robot import RobotState
 
 NEARBY_RADIUS_M = 20.0  # agents recorded per step: those within this distance of the robot (the forecast radius)
+PATH_BAND_M = 5.0  # ... and those within this distance of the straight start-goal segment (for the encounter rule)
 
 
 @dataclass(frozen=True)
@@ -26,9 +27,13 @@ class RecorderConfig:
         radius_m: agents within this centre distance of the robot are recorded at each step.
         keep_modes: the most probable modes kept per forecast row (0: no trajectories; −1: all).
         keep_plans: also record the controller's planned states at every step (when it reports them).
+        path_band_m: agents within this distance of the straight start-goal segment are recorded too, so the
+            encounter rule (testbed/runs/encounters.py: the nominal straight-line robot) sees them wherever the
+            actual robot is (0: off).
     """
 
     radius_m: float = NEARBY_RADIUS_M
+    path_band_m: float = PATH_BAND_M
     keep_modes: int = 3
     keep_plans: bool = False
 
@@ -36,8 +41,10 @@ class RecorderConfig:
 class Recorder:
     """Accumulates one episode; ``arrays()`` packs the per-agent and per-forecast data as compact numpy."""
 
-    def __init__(self, classes: dict[int, str], radii: dict[int, float], config: RecorderConfig = RecorderConfig()) -> None:
+    def __init__(self, classes: dict[int, str], radii: dict[int, float], config: RecorderConfig = RecorderConfig(),
+                 path: tuple[tuple[float, float], tuple[float, float]] | None = None) -> None:
         self.config = config
+        self.path = None if path is None else (np.asarray(path[0], float), np.asarray(path[1], float))
         self.classes, self.radii = classes, radii
         self.times_s: list[float] = []
         self.robot: list[list[float]] = []
@@ -64,6 +71,8 @@ class Recorder:
         self.min_dist_agents_m.append(float(d_agents))
         self.min_dist_obstacles_m.append(float(d_obstacles))
         near = np.linalg.norm(positions - robot.position, axis=1) <= self.config.radius_m if len(ids) else np.zeros(0, bool)
+        if self.path is not None and self.config.path_band_m > 0 and len(ids):
+            near |= segment_distance(np.asarray(positions, float), *self.path) <= self.config.path_band_m
         self._agent_rows.append((np.asarray(ids, int)[near], np.asarray(positions, np.float32)[near]))
 
     def record_command(self, applied: tuple[float, float], requested: tuple[float, float], clipped: bool) -> None:
@@ -140,3 +149,10 @@ class Recorder:
                     plans[t, : len(p)] = p[:, :5]
             out["plans"] = plans
         return out
+
+
+def segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points p [N, 2] to the segment a-b (NaN rows give NaN)."""
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
