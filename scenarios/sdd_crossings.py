@@ -11,6 +11,8 @@ video of the data root: ``--scene deathCircle_2``.
 
 from __future__ import annotations
 
+import itertools
+
 from testbed import Scenario
 
 HEADLINE_SCENES = ("gates_2", "hyang_8", "little_0", "nexus_5", "quad_0", "quad_1", "quad_2", "quad_3")
@@ -25,10 +27,10 @@ def scenarios(data=None, scenes=None, episodes: int = 14, seed: int = 0, crowd_m
     """``episodes`` slots per scene, seeded per slot (more episodes extend a run: the first ones stay the same)."""
     from testbed.placement import placed_scenarios
 
-    out: list[Scenario] = []
-    for scene_id in scenes or HEADLINE_SCENES:
-        out += placed_scenarios(scene_id, data, episodes, DURATION_S, tuple(families), tuple(fallback), seed, crowd_mode)
-    return out
+    per_scene = [placed_scenarios(scene_id, data, episodes, DURATION_S, tuple(families), tuple(fallback), seed, crowd_mode)
+                 for scene_id in scenes or HEADLINE_SCENES]
+    # slot-major: a run stopped early has every scene about equally represented
+    return [s for row in itertools.zip_longest(*per_scene) for s in row if s is not None]
 
 
 if __name__ == "__main__":

@@ -122,3 +122,43 @@ def encounters(rec: EpisodeRecord) -> list[Encounter]:
     return find_encounters(np.asarray(rec.times_s, float) - rec.times_s[0], robot[0, :2], np.asarray(rec.goal, float),
                            cruise_speed(rec), rec.robot_radius_m, arr["agent_ids"], arr["agent_classes"],
                            arr["agent_radius_m"], arr["agent_xy"])
+
+
+BREAKDOWN_METRICS = ("success", "collision", "at_fault", "min_distance_m", "min_ttc_s", "intrusion_time")
+NO_ENCOUNTER = "none"
+
+
+def encounter_summary(records: list[EpisodeRecord], cache: dict[str, dict[str, float]] | None = None) -> dict:
+    """The summary.json ``encounters`` block: the share of ok episodes with ≥ 1 encounter, and the safety
+    metrics (mean, 95 % bootstrap CI, n) over the episodes with ≥ 1 encounter of each type / agent class
+    (an episode may count under several; ``none``: episodes without an encounter), pooled over forecasters
+    and per forecaster (``by_forecaster``). ``cache``: key -> episode_metrics, to compute each once."""
+    from testbed.runs.metrics import bootstrap_ci, episode_metrics
+
+    rows = []
+    for r in records:
+        if r.ok:
+            enc = encounters(r)
+            m = cache[r.key] if cache is not None and r.key in cache else episode_metrics(r)
+            rows.append((r.meta.get("forecaster", "?"), {e.type for e in enc} or {NO_ENCOUNTER},
+                         {e.agent_class for e in enc} or {NO_ENCOUNTER}, {k: m[k] for k in BREAKDOWN_METRICS}, len(enc)))
+
+    def groups(sel: list, which: int) -> dict:
+        names = sorted({g for row in sel for g in row[which]}, key=lambda g: (g == NO_ENCOUNTER, g))
+        out = {}
+        for g in names:
+            vals = [row[3] for row in sel if g in row[which]]
+            out[g] = {k: vars(bootstrap_ci(np.array([v[k] for v in vals], float))) for k in BREAKDOWN_METRICS}
+        return out
+
+    def block(sel: list) -> dict:
+        n = len(sel)
+        return {"share_with_encounter": (sum(row[4] > 0 for row in sel) / n) if n else float("nan"), "episodes": n,
+                "encounters_per_episode": (sum(row[4] for row in sel) / n) if n else float("nan"),
+                "by_type": groups(sel, 1), "by_class": groups(sel, 2)}
+
+    out = block(rows)
+    out["rule"] = (f"nominal straight start-goal path at {CRUISE_SPEED_MPS} m/s passes within {ENCOUNTER_DISTANCE_M} m "
+                   f"(surface distance) of a recorded agent at the same time")
+    out["by_forecaster"] = {fc: block([row for row in rows if row[0] == fc]) for fc in sorted({row[0] for row in rows})}
+    return out

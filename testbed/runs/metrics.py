@@ -273,9 +273,9 @@ def bootstrap_ci(values: np.ndarray, resamples: int = 2000, seed: int = 0, level
     return Aggregate(float(v.mean()), float(np.quantile(means, a)), float(np.quantile(means, 1 - a)), int(v.size))
 
 
-def aggregate(records: list[EpisodeRecord]) -> dict[str, Aggregate]:
-    """Aggregate every metric over the ok episodes."""
-    rows = [episode_metrics(r) for r in records if r.ok]
+def aggregate(records: list[EpisodeRecord], cache: dict[str, dict[str, float]] | None = None) -> dict[str, Aggregate]:
+    """Aggregate every metric over the ok episodes (``cache``: key -> episode_metrics, to compute each once)."""
+    rows = [cache[r.key] if cache is not None and r.key in cache else episode_metrics(r) for r in records if r.ok]
     return {name: bootstrap_ci(np.array([row[name] for row in rows])) for name in METRICS}
 
 
@@ -288,3 +288,12 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
     if ok.sum() < 3 or np.ptp(x[ok]) == 0 or np.ptp(y[ok]) == 0:
         return float("nan")
     return float(spearmanr(x[ok], y[ok]).statistic)
+
+
+# ----- encounters (issue 12; the rule is in testbed/runs/encounters.py) -----------------------------------
+@metric("encounters", "encounters", "{:.1f}")
+def encounter_count(rec: EpisodeRecord) -> float:
+    """Agents the nominal straight-line path meets within 1 m (testbed/runs/encounters.py)."""
+    from testbed.runs.encounters import encounters
+
+    return float(len(encounters(rec)))

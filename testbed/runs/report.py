@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.runs.metrics import METRICS, Aggregate, aggregate, spearman
+from testbed.runs.metrics import METRICS, Aggregate, aggregate, episode_metrics, spearman
+from testbed.runs.paired import DEFAULT_REFERENCE, compare
+from testbed.runs.report_paired import PLACEMENT_FILE, paired_markdown, plot_paired, write_paired_csv
 from testbed.runs.record import EpisodeRecord
 from testbed.runs.results import read_records
 
@@ -30,8 +32,11 @@ def _ci(a: Aggregate, fmt: str) -> str:
     return f"{_fmt(a.mean, fmt)} [{_fmt(a.lo, fmt)}, {_fmt(a.hi, fmt)}]"
 
 
-def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: bool = True) -> dict:
-    """Aggregate per forecaster; write summary.json/.csv/.md and plots; return the summary."""
+def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: bool = True,
+                  reference: str = DEFAULT_REFERENCE) -> dict:
+    """Aggregate per forecaster, compare every forecaster with ``reference`` on the paired episodes, break the
+    safety metrics down by encounter; write summary.json/.csv/.md, paired.csv and plots; return the summary."""
+    from testbed.runs.encounters import encounter_summary
     from testbed.runs.openloop import trajnet_test_scores
 
     run_dir = Path(run_dir)
@@ -41,10 +46,11 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
     by_fc: dict[str, list[EpisodeRecord]] = defaultdict(list)
     for r in records:
         by_fc[r.meta.get("forecaster", "?")].append(r)
+    cache = {r.key: episode_metrics(r) for r in records if r.ok}  # each episode's metrics computed once
     rows = {}
     for fc, recs in sorted(by_fc.items(), key=lambda kv: _order(kv[0])):
         failures = Counter(r.reason.split(":")[0] if r.reason else "?" for r in recs if not r.ok)
-        agg = aggregate(recs)
+        agg = aggregate(recs, cache)
         rows[fc] = {
             "episodes": len(recs), "ok": sum(r.ok for r in recs), "failed": sum(not r.ok for r in recs),
             "failure_reasons": dict(failures),
@@ -65,10 +71,16 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
         "rows": rows,
     }
     summary["spearman_minade_vs_atfault"] = _spearman(rows)
+    summary["paired"] = compare(records, reference, cache=cache)
+    summary["encounters"] = encounter_summary(records, cache)
+    placement = run_dir / PLACEMENT_FILE
+    summary["placement"] = json.loads(placement.read_text()) if placement.is_file() else None
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     _write_csv(run_dir / "summary.csv", rows)
-    (run_dir / "summary.md").write_text(markdown_table(summary) + "\n")
+    write_paired_csv(run_dir / "paired.csv", summary["paired"])
+    (run_dir / "summary.md").write_text(markdown_table(summary) + "\n\n" + paired_markdown(summary) + "\n")
     plot_run(run_dir, summary)
+    plot_paired(run_dir, summary)
     return summary
 
 
@@ -104,12 +116,11 @@ def markdown_table(summary: dict) -> str:
         for spec in TABLE_METRICS:
             cells.append(_ci(m[spec.name], spec.fmt) if spec.ci else _fmt(m[spec.name].mean, spec.fmt))
         lines.append("| " + " | ".join(cells) + " |")
-    sp = summary.get("spearman_minade_vs_atfault", {})
     lines.append("")
-    lines.append(f"Spearman rank correlation, TrajNet test minADE vs at-fault collision rate across forecasters: "
-                 f"{_fmt(sp.get('trajnet_minade_px'), '{:+.2f}')}; in-episode minADE vs at-fault: {_fmt(sp.get('episode_minade_m'), '{:+.2f}')}.")
-    lines.append("Rates are means over ok episodes with 95% bootstrap CIs in brackets; "
-                 f"identical episodes for every forecaster: {summary.get('identical_episodes')}.")
+    lines.append("Marginal means over ok episodes with 95% bootstrap CIs in brackets, per row only: overlapping marginal "
+                 "intervals say nothing about a difference, since every forecaster drives the same episodes; compare "
+                 "forecasters with the paired table below. "
+                 f"Identical episodes for every forecaster: {summary.get('identical_episodes')}.")
     fails = {fc: r["failure_examples"] for fc, r in summary["rows"].items() if r["failed"]}
     if fails:
         lines.append("Failures: " + "; ".join(f"{fc}: {', '.join(ex)}" for fc, ex in fails.items()))
@@ -156,10 +167,9 @@ def plot_run(run_dir: Path, summary: dict) -> None:
         fa = rows[n]["metrics"]["at_fault"]
         ax.errorbar(tj["min_ade_px"], fa["mean"], yerr=[[fa["mean"] - fa["lo"]], [fa["hi"] - fa["mean"]]], fmt="o", capsize=4)
         ax.annotate(n, (tj["min_ade_px"], fa["mean"]), textcoords="offset points", xytext=(5, 5))
-    rho = summary["spearman_minade_vs_atfault"]["trajnet_minade_px"]
     ax.set_xlabel("TrajNet test minADE (px, K=20)")
-    ax.set_ylabel("at-fault collision rate")
-    ax.set_title(f"open-loop accuracy vs closed-loop safety (Spearman ρ = {_fmt(rho, '{:+.2f}')})")
+    ax.set_ylabel("at-fault collision rate (marginal, 95% CI)")
+    ax.set_title("open-loop accuracy vs closed-loop safety")
     fig.tight_layout()
     fig.savefig(run_dir / "openloop_vs_atfault.png", dpi=90)
     plt.close(fig)

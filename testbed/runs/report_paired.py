@@ -1,0 +1,132 @@
+"""The report's paired and encounter parts: summary.md sections, paired.csv and the paired-difference plot.
+
+Kept apart from report.py (the marginal table) so each stays one concept; both read only the summary dict.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+from testbed.runs.metrics import METRICS
+
+PLACEMENT_FILE = "placement.json"  # written by the CLI: slots the scenario files could not place
+PAIRED_COLUMNS = ("success", "collision", "at_fault", "min_distance_m", "min_ttc_s", "intrusion_time", "time_to_goal_s")
+BREAKDOWN_COLUMNS = ("success", "collision", "at_fault", "min_distance_m", "min_ttc_s", "intrusion_time")
+
+
+def _num(x: float | None, fmt: str = "{:+.3f}") -> str:
+    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else fmt.format(x)
+
+
+def _p(x: float | None) -> str:
+    return "–" if x is None else (f"{x:.2g}" if x >= 0.001 else "<0.001")
+
+
+def _diff_cell(m: dict) -> str:
+    cell = f"{_num(m['diff'])} [{_num(m['lo'])}, {_num(m['hi'])}]"
+    if m["kind"] == "rate":
+        b, c = m["discordant"]
+        cell += f" {b}/{c}, p {_p(m['p'])}, Holm {_p(m['p_holm'])}"
+    return cell
+
+
+def paired_markdown(summary: dict) -> str:
+    """The paired table (Δ vs the reference), one verdict line per pair, then the encounter breakdown."""
+    paired = summary.get("paired") or {}
+    ref = paired.get("reference", "?")
+    lines = [f"### Paired comparison against `{ref}`", ""]
+    if not paired.get("pairs"):
+        fcs = ", ".join(summary.get("rows", {}))
+        lines.append(f"No paired comparison: the reference `{ref}` is not among this run's forecasters ({fcs}); "
+                     "pick one with `--reference NAME`.")
+    else:
+        head = ["forecaster", "paired episodes"] + [f"Δ {METRICS[n].title}" for n in PAIRED_COLUMNS] + ["min detectable Δ at-fault"]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for p in paired["pairs"]:
+            cells = [p["forecaster"], str(p["n"])] + [_diff_cell(p["metrics"][n]) for n in PAIRED_COLUMNS]
+            lines.append("| " + " | ".join(cells + [_num(p["mdd_at_fault"], "{:.3f}")]) + " |")
+        lines += ["", f"Δ = forecaster − `{ref}` over the episodes both finished (rates: share of episodes; "
+                  "[95% paired bootstrap CI]; b/c = discordant episodes (only this forecaster / only the reference); "
+                  "exact McNemar p, Holm-corrected across forecasters). Min detectable Δ: the smallest at-fault "
+                  "difference detectable at 80% power (α = 0.05) with the observed discordance (Connor 1987).", ""]
+        lines += [f"* {p['verdict']}" for p in paired["pairs"]]
+    lines += ["", encounter_markdown(summary)]
+    return "\n".join(lines)
+
+
+def encounter_markdown(summary: dict) -> str:
+    enc = summary.get("encounters") or {}
+    if not enc.get("episodes"):
+        return "### Encounters\n\nNo ok episode."
+    lines = ["### Encounters", "",
+             f"Rule: {enc['rule']}. {enc['share_with_encounter']:.1%} of {enc['episodes']} ok episodes have at least "
+             f"one encounter ({enc['encounters_per_episode']:.2f} per episode)."]
+    place = summary.get("placement")
+    if place:
+        lines.append(f"Placement: {place['placed']} episodes placed, {place['skipped_slots']} slots skipped "
+                     "(one warning line each when the run started).")
+    for title, key in (("encounter type", "by_type"), ("agent class", "by_class")):
+        lines += ["", f"By {title}, all forecasters pooled (an episode counts under each type/class it meets):", ""]
+        head = [title, "episodes"] + [METRICS[n].title for n in BREAKDOWN_COLUMNS]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for g, ms in enc[key].items():
+            cells = [g, str(ms["at_fault"]["n"])] + [_ci(ms[n], METRICS[n].fmt) for n in BREAKDOWN_COLUMNS]
+            lines.append("| " + " | ".join(cells) + " |")
+        fcs = enc.get("by_forecaster", {})
+        groups = list(enc[key])
+        lines += ["", f"At-fault rate by {title} and forecaster (n episodes):", ""]
+        lines += ["| forecaster | " + " | ".join(groups) + " |", "|" + "---|" * (len(groups) + 1)]
+        for fc, b in fcs.items():
+            cells = [(_ci(b[key][g]["at_fault"], "{:.3f}") + f" ({b[key][g]['at_fault']['n']})") if g in b[key] else "–"
+                     for g in groups]
+            lines.append(f"| {fc} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _ci(a: dict, fmt: str) -> str:
+    if not a["n"] or not math.isfinite(a["mean"]):
+        return "–"
+    return f"{fmt.format(a['mean'])} [{fmt.format(a['lo'])}, {fmt.format(a['hi'])}]"
+
+
+def write_paired_csv(path: Path, paired: dict) -> None:
+    """One row per (forecaster, metric): diff, CI, p, Holm p, discordant counts."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["forecaster", "reference", "n", "metric", "kind", "diff", "lo", "hi", "p", "p_holm", "b", "c",
+                    "mdd_at_fault", "separated"])
+        for p in paired.get("pairs", []):
+            for name, m in p["metrics"].items():
+                b, c = m["discordant"] or (None, None)
+                w.writerow([p["forecaster"], p["reference"], p["n"], name, m["kind"], m["diff"], m["lo"], m["hi"], m["p"],
+                            m["p_holm"], b, c, p["mdd_at_fault"], p["separated"]])
+
+
+def plot_paired(run_dir: Path, summary: dict) -> None:
+    """paired_differences.png: Δ vs the reference with 95% paired CIs, one panel per rate and safety metric."""
+    pairs = (summary.get("paired") or {}).get("pairs") or []
+    if not pairs:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = ("success", "collision", "at_fault", "min_distance_m", "min_ttc_s", "intrusion_time")
+    fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.6), sharey=True)
+    fcs = [p["forecaster"] for p in pairs]
+    for ax, name in zip(axes, names):
+        for y, p in enumerate(pairs):
+            m = p["metrics"][name]
+            lo, hi = (m["lo"], m["hi"]) if math.isfinite(m["lo"]) else (m["diff"], m["diff"])
+            ax.errorbar(m["diff"], y, xerr=[[m["diff"] - lo], [hi - m["diff"]]], fmt="o", capsize=4,
+                        color="tab:red" if m.get("p_holm") is not None and m["p_holm"] < 0.05 else "tab:blue")
+        ax.axvline(0.0, color="grey", lw=1)
+        ax.set_title(f"Δ {METRICS[name].title}")
+        ax.set_yticks(range(len(fcs)), fcs)
+    fig.suptitle(f"paired differences vs {summary['paired']['reference']} (95% paired bootstrap CI; red: Holm p < 0.05)")
+    fig.tight_layout()
+    fig.savefig(run_dir / "paired_differences.png", dpi=90)
+    plt.close(fig)
