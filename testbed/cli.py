@@ -28,6 +28,7 @@ class RunOptions:
         progress: show a progress bar; print_table: print the side-by-side table at the end.
         engine: local or ray; address: a Ray cluster (auto or HOST:PORT).
         timeout_s: wall-clock limit of one episode.
+        reference: the forecaster every other one is compared with, episode by episode (testbed/runs/paired.py).
     """
 
     forecasters: tuple[str, ...] | None = None
@@ -45,6 +46,7 @@ class RunOptions:
     engine: str = "local"
     address: str | None = None
     timeout_s: float | None = None
+    reference: str = "cv"
 
 
 def run_scenario_file(path: str, options: RunOptions = RunOptions()) -> dict:
@@ -63,28 +65,62 @@ def run_sweep_files(paths: list[str], options: RunOptions = RunOptions()) -> dic
 
     o = options
     config = EpisodeConfig(latency=o.latency, timeout_s=o.timeout_s)
-    tasks = []
+    tasks, skipped = [], []
     for path in paths:
         for sd in o.seeds or [None]:
-            scenarios = load_scenarios(path, data=o.data, scenes=list(o.scenes) if o.scenes else None,
-                                       episodes=o.episodes, seed=sd)
+            scenarios, warned = _load_counting_skips(load_scenarios, path, data=o.data, episodes=o.episodes, seed=sd,
+                                                     scenes=list(o.scenes) if o.scenes else None)
+            skipped += warned
             names = list(o.forecasters or plugins.default_forecasters(scenarios))
             plugins.check_names(names, list(o.controllers or []))
             for ctrl in o.controllers or [None]:
                 tasks.extend(expand(str(path), file_hash(path), scenarios, names, ctrl, config))
     validate_tasks(tasks, o.data)
     out_dir = Path(o.out or Path("runs") / Path(paths[0]).stem)
+    _write_placement(out_dir, tasks, skipped)
     t0 = time.perf_counter()
     ran = run_sweep(tasks, out_dir, workers=o.workers, data=o.data, progress=o.progress, engine=o.engine, address=o.address)
     wall = time.perf_counter() - t0
-    summary = summarize_run(out_dir, o.data)
+    summary = summarize_run(out_dir, o.data, reference=o.reference)
     if o.video:
         _videos(out_dir, o.data)
     if o.print_table:
-        print(markdown_table(summary))
+        from testbed.runs.report_paired import paired_markdown
+
+        print(markdown_table(summary) + "\n\n" + paired_markdown(summary))
         print(f"\n{len(tasks)} episodes ({ran} run now, {len(tasks) - ran} already in {out_dir}) in {wall:.1f} s "
               f"-> {out_dir}/summary.md", file=sys.stderr)
     return summary
+
+
+def _load_counting_skips(load, path, **options) -> tuple[list, list[str]]:
+    """Load a scenario file; each slot its placement skipped is one PlacementWarning, printed as one line
+    and returned (the report counts them), never an error."""
+    import warnings
+
+    from testbed.placement import PlacementWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PlacementWarning)
+        scenarios = load(path, **options)
+    skipped = []
+    for w in caught:
+        if issubclass(w.category, PlacementWarning):
+            skipped.append(str(w.message))
+            print(f"warning: {path}: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return scenarios, skipped
+
+
+def _write_placement(out_dir: Path, tasks: list, skipped: list[str]) -> None:
+    """placement.json: how many episodes the scenario files placed and which slots they skipped."""
+    from testbed.runs.report_paired import PLACEMENT_FILE
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    placed = len({(t.scenario_file, t.scenario.name, t.scenario.seed) for t in tasks})
+    (out_dir / PLACEMENT_FILE).write_text(json.dumps({"placed": placed, "skipped_slots": len(skipped),
+                                                      "skipped": skipped}, indent=2) + "\n")
 
 
 def _videos(out_dir: Path, data) -> None:
@@ -106,7 +142,7 @@ def _options(args: argparse.Namespace, **extra) -> RunOptions:
     return RunOptions(forecasters=tuple(args.forecaster) if args.forecaster else None, out=args.out, workers=args.workers,
                       data=args.data, episodes=args.episodes, scenes=tuple(args.scene) if args.scene else None,
                       video=args.video, latency=args.latency, progress=not args.no_progress, engine=args.engine,
-                      address=args.address, timeout_s=args.timeout_s, **extra)
+                      address=args.address, timeout_s=args.timeout_s, reference=args.reference, **extra)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -123,8 +159,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def _cmd_report(args: argparse.Namespace) -> int:
     from testbed.runs.report import markdown_table, summarize_run
+    from testbed.runs.report_paired import paired_markdown
 
-    print(markdown_table(summarize_run(args.run_dir, args.data, trajnet=not args.no_trajnet)))
+    summary = summarize_run(args.run_dir, args.data, trajnet=not args.no_trajnet, reference=args.reference)
+    print(markdown_table(summary) + "\n\n" + paired_markdown(summary))
     if args.video:
         _videos(Path(args.run_dir), args.data)
     return 0
@@ -163,6 +201,11 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--video", action="store_true", help="also write one MP4 per forecaster")
         sp.add_argument("--no-progress", action="store_true")
         sp.add_argument("--data", default=None, help="SDD root (default: $LOOPCAST_SDD)")
+        reference(sp)
+
+    def reference(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--reference", default="cv", metavar="NAME",
+                        help="compare every forecaster with this one on the paired episodes (default: cv)")
 
     sp = sub.add_parser("run", help="run a scenario file for several forecasters and print the side-by-side table")
     sp.add_argument("scenario_file")
@@ -185,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-trajnet", action="store_true", help="skip the TrajNet test columns")
     sp.add_argument("--video", action="store_true", help="also write one MP4 per forecaster, from the records")
     sp.add_argument("--data", default=None)
+    reference(sp)
     sp.set_defaults(fn=_cmd_report)
 
     sp = sub.add_parser("bench", help="performance figures as one JSON line")

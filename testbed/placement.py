@@ -149,7 +149,8 @@ def place_episodes(scene: Scene, agents: LoggedAgents, n: int, duration_s: float
     * ``counter``: against the anchor's heading (head-on, counter-flow along a corridor);
     * ``along``: with the anchor's heading (along-flow: overtaking or being overtaken).
 
-    Slot j tries ``families[j % len(families)]`` first, then the others and ``fallback``. A placement needs a
+    Slot j tries ``families[j % len(families)]`` first, then the others and ``fallback`` (their order rotating
+    with j, so fallbacks take turns). A placement needs a
     walkable start and goal with clearance, a clear straight line between them (``length_m``, or shorter down to
     ``min_length_m``: corridors), the window inside the annotated span and no agent near the start. A slot that
     fits nowhere is skipped with one ``PlacementWarning``; a scene where no slot fits raises ValueError naming it.
@@ -166,7 +167,8 @@ def place_episodes(scene: Scene, agents: LoggedAgents, n: int, duration_s: float
     for j in range(n):
         rng = np.random.default_rng([seed, j])
         first = families[j % len(families)]
-        order = [first] + [f for f in dict.fromkeys(families + fallback) if f != first]
+        rest = [f for f in dict.fromkeys(families + fallback) if f != first]
+        order = [first] + rest[j % len(rest):] + rest[:j % len(rest)] if rest else [first]  # fallbacks take turns
         reasons: Counter = Counter()
         placed = next((p for fam in order if (p := ctx.place(j, fam, rng, reasons)) is not None), None)
         if placed is None:
