@@ -36,8 +36,10 @@ def small_run(tmp_path_factory) -> Path:
 
 def test_report_writes_table_csv_and_plots(small_run):
     md = (small_run / "summary.md").read_text().splitlines()
-    rows = [line for line in md if line.startswith("| static") or line.startswith("| cv")]
+    marginal = md[: md.index("")]  # the side-by-side table comes first; the paired and encounter parts follow
+    rows = [line for line in marginal if line.startswith("| static") or line.startswith("| cv")]
     assert len(rows) == 2
+    assert "Paired comparison against `cv`" in "\n".join(md) and "Spearman" not in "\n".join(md)
     assert "min TTC s" in md[0]
     with open(small_run / "summary.csv") as fh:
         table = list(csv.DictReader(fh))
