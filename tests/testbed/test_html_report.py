@@ -86,7 +86,7 @@ def test_episode_video_from_record_is_h264_one_frame_per_step_and_cached(run_dir
 
 
 def test_page_sections_follow_summary_keys(run_dir):
-    summary = json.loads((run_dir / "summary.json").read_text())
+    summary = {k: v for k, v in json.loads((run_dir / "summary.json").read_text()).items() if k not in ("paired", "encounters")}
     html = write_html_report(run_dir, summary, videos=0).read_text()
     assert "Paired comparison" not in html and "<h2>Encounters</h2>" not in html
     assert "open-loop vs at-fault plot left out" in html and "openloop_vs_atfault.png" not in html
