@@ -1,0 +1,1 @@
+"""Runs: the one episode core (loop, forecast schedule, record), metrics, sweeps and reports."""

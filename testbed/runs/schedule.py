@@ -1,0 +1,99 @@
+"""The forecast schedule of the loop: which agents are forecast, when a forecast is issued, when it
+reaches the controller (latency), how old it is, and how its rows map onto observation slots.
+
+Every ``FORECAST_DT_S`` (0.4 s) the agents within ``forecast_radius_m`` of the robot (at most
+``max_forecast_agents``, nearest first) are forecast from their last 8 positions. With latency
+``none`` the forecast is usable at once; ``measured`` delays it by its compute time, ``fixed`` by
+``fixed_latency_s``: slow forecasters then act on older forecasts, as on a robot.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from forecaster.api import Forecaster, LoggedFutureForecaster, SceneContext, safe_predict
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
+from testbed.control.base import Forecast
+
+LATENCY_MODES = ("none", "measured", "fixed")
+
+
+@dataclass(frozen=True)
+class Issued:
+    """One forecast as issued. Attributes: ids [N] agent ids of its rows; trajectories [N, K, 12, 2] m;
+    probabilities [N, K]; positions [N, 2] and radii [N] of the agents when issued; issued_s; wall_ms."""
+
+    ids: np.ndarray
+    trajectories: np.ndarray
+    probabilities: np.ndarray
+    positions: np.ndarray
+    radii: np.ndarray
+    issued_s: float
+    wall_ms: float
+
+    def as_forecast(self) -> Forecast:
+        """The controller's view: step 0 is each agent's position when issued, then the 12 predicted steps."""
+        traj = np.concatenate([np.repeat(self.positions[:, None, None, :], self.trajectories.shape[1], axis=1),
+                               self.trajectories], axis=2)
+        return Forecast(traj, self.probabilities, self.radii, np.ones(len(self.ids), bool), 0.0, FORECAST_DT_S)
+
+
+def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, radius_m: float, max_agents: int) -> Issued | None:
+    """Forecast the agents near the robot now (None when there is none); only a declared
+    ``LoggedFutureForecaster`` (the oracle) is handed the log's future."""
+    snap = world.agents_now()
+    if len(snap.ids) == 0:
+        return None
+    dist = np.linalg.norm(snap.positions - world.robot.position, axis=1)
+    order = np.argsort(dist, kind="stable")
+    order = order[dist[order] <= radius_m][:max_agents]
+    if order.size == 0:
+        return None
+    ids = snap.ids[order]
+    hist = world.histories(ids, steps=HISTORY_STEPS, dt_s=FORECAST_DT_S)
+    future = world.logged_future(ids, steps=HORIZON_STEPS, dt_s=FORECAST_DT_S) if isinstance(forecaster, LoggedFutureForecaster) else None
+    t0 = time.perf_counter()
+    pred = safe_predict(forecaster, hist, ctx, future=future)
+    ms = (time.perf_counter() - t0) * 1000.0
+    return Issued(ids, pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order], world.time_s, ms)
+
+
+class ForecastSchedule:
+    """Period, latency and age of the forecasts one episode's controller sees."""
+
+    def __init__(self, dt_s: float, latency: str = "none", fixed_latency_s: float = 0.0) -> None:
+        if latency not in LATENCY_MODES:
+            raise ValueError(f"latency must be one of {LATENCY_MODES}, got {latency!r}")
+        self.period_steps = max(1, int(round(FORECAST_DT_S / dt_s)))
+        self.latency, self.fixed_latency_s = latency, fixed_latency_s
+        self._current: tuple[float, Issued | None] | None = None  # (issued_s, forecast or None: nobody to forecast)
+        self._pending: tuple[float, float, Issued | None] | None = None
+
+    def due(self, step: int) -> bool:
+        return step % self.period_steps == 0
+
+    def delay_s(self, wall_ms: float) -> float:
+        return {"none": 0.0, "measured": wall_ms / 1000.0, "fixed": self.fixed_latency_s}[self.latency]
+
+    def submit(self, now_s: float, issued: Issued | None) -> float:
+        """Queue a forecast issued now (None: no agent to forecast); returns when it becomes usable."""
+        ready = now_s + self.delay_s(issued.wall_ms if issued else 0.0)
+        self._pending = (ready, now_s, issued)
+        return ready
+
+    def seen(self, now_s: float, slot_ids: np.ndarray) -> Forecast:
+        """The newest usable forecast, aged and re-indexed onto the observation's slots."""
+        if self._pending is not None and self._pending[0] <= now_s + 1e-9:
+            self._current = self._pending[1:]
+            self._pending = None
+        issued_s, issued = self._current if self._current is not None else (0.0, None)
+        fc, ids = (Forecast.empty(), np.zeros(0, int)) if issued is None else (issued.as_forecast(), issued.ids)
+        return replace(fc, age_s=now_s - issued_s).aligned_to(ids, slot_ids)
+
+    @property
+    def current(self) -> Issued | None:
+        """The forecast the controller acts on now (None before the first, or when nobody was near)."""
+        return None if self._current is None else self._current[1]
