@@ -40,6 +40,7 @@ from testbed.control.base import ControlObservation, ControllerStats, Forecast
 from testbed.control.global_path import CostGrid, GlobalPlanner, ObstacleIndex, ReferencePath, build_cost_grid, obstacle_points
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
+from testbed.control.safety import SafetyFilter
 from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots
 from testbed.scenario.spec import RobotLimits
 
@@ -67,6 +68,7 @@ class MPCController:
         self.dt_s = 0.1
         self.path: ReferencePath | None = None
         self._map_cache: dict[tuple, tuple[CostGrid, ObstacleIndex]] = {}
+        self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s, enabled=o.safety_filter)
         self._reset_state()
 
     # ---------------------------------------------------------------- episode
@@ -130,6 +132,8 @@ class MPCController:
             "infeasible": 0,
             "over_budget": 0,
             "reroutes": 0,
+            "safety_overrides": 0,
+            "fallback_steps": 0,
             "used": {"fatrop": 0, "ipopt": 0, "brake": 0},
             "build_s": self._problem.build_s if self._problem else None,
         }
@@ -152,9 +156,10 @@ class MPCController:
         return s
 
     def episode_stats(self) -> ControllerStats:
-        """Counts since the last reset (the ReportsStats protocol)."""
+        """Counts since the last reset (the ReportsStats protocol); ``fallback_steps`` counts the steps
+        whose command was not the solver's: brake fallbacks and safety-filter overrides."""
         st = self._stats
-        return ControllerStats(st["steps"], st["fallbacks"], st["failures"], st["infeasible"])
+        return ControllerStats(st["steps"], st["fallback_steps"], st["failures"], st["infeasible"])
 
     def planned_states(self) -> np.ndarray | None:
         """[N+1, 5] world-frame states of the last successful plan (the ReportsPlan protocol)."""
@@ -162,6 +167,15 @@ class MPCController:
 
     # ---------------------------------------------------------------- step
     def act(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
+        """The MPC's command, checked by the passive-safety filter (an override counts as a fallback step)."""
+        braked = self._stats["fallbacks"]
+        command = self._solve_step(observation, forecast)
+        command, override = self.safety.filter(command, observation, forecast, self.limits, self.dt_s)
+        self._stats["safety_overrides"] += bool(override)
+        self._stats["fallback_steps"] += bool(override) or self._stats["fallbacks"] > braked
+        return command
+
+    def _solve_step(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
         if self.path is None:
             raise RuntimeError("MPCController.act called before reset(scenario, scene)")
         o, prob = self.options, self.problem

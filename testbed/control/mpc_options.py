@@ -46,6 +46,8 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "w_slack": _range(0.0, math.inf, True),
     "w_static_slack": _range(0.0, math.inf, True),
     "min_slack_weight": _range(0.0, 1.0, True),
+    "safety_probability_floor": _range(0.0, 1.0),
+    "safety_horizon_s": _range(0.1, 10.0),
 }
 
 
@@ -95,6 +97,9 @@ class MPCOptions:
         w_static_slack: penalty on the obstacle-constraint slack, linear + quadratic.
         min_slack_weight: floor of a mode's relative probability in the slack scaling (a mode with
             relative probability w may be violated by slack / max(w, min_slack_weight)).
+        safety_filter: check every command with the passive-safety filter (testbed.control.safety):
+            after it the robot must still be able to brake clear of every mode with probability >=
+            ``safety_probability_floor`` over ``safety_horizon_s``, else an evasive manoeuvre is sent.
     """
 
     horizon_steps: int = 16
@@ -128,6 +133,9 @@ class MPCOptions:
     w_slack: float = 1000.0
     w_static_slack: float = 1000.0
     min_slack_weight: float = 0.02
+    safety_filter: bool = True
+    safety_probability_floor: float = 0.1
+    safety_horizon_s: float = 2.0
 
     def __post_init__(self) -> None:
         for name in ("horizon_steps", "max_agents", "max_modes", "static_slots", "max_iter"):

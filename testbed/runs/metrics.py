@@ -288,3 +288,28 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
     if ok.sum() < 3 or np.ptp(x[ok]) == 0 or np.ptp(y[ok]) == 0:
         return float("nan")
     return float(spearmanr(x[ok], y[ok]).statistic)
+
+
+# ---------------------------------------------------------------- contact forensics (issue 13)
+def _avoidable_count(rec: EpisodeRecord) -> float:
+    from testbed.runs.forensics import classify_contacts
+
+    if not any(c.kind == "agent" and c.at_fault for c in rec.contacts):
+        return 0.0
+    try:
+        return float(sum(f.avoidable for f in classify_contacts(rec)))
+    except FileNotFoundError:  # a record written before agents were recorded
+        return float("nan")
+
+
+@metric("avoidable_at_fault_collisions", "avoidable at-fault contacts", "{:.2f}", higher_is_better=False)
+def avoidable_at_fault_collisions(rec: EpisodeRecord) -> float:
+    """At-fault agent contacts that an evasive manoeuvre from first sight would have avoided (testbed.runs.forensics)."""
+    return _avoidable_count(rec)
+
+
+@metric("avoidable_at_fault", "avoidable at-fault", rate=True, table=True, ci=True, higher_is_better=False)
+def avoidable_at_fault(rec: EpisodeRecord) -> float:
+    """1 if any at-fault contact was avoidable by a robot within its limits (passive safety; testbed.runs.forensics)."""
+    n = _avoidable_count(rec)
+    return float(n > 0) if np.isfinite(n) else n

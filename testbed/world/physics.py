@@ -362,11 +362,23 @@ class World:
 
     def logged_future(self, ids: np.ndarray, steps: int = 12, dt_s: float = 0.4) -> np.ndarray:
         """float [N, steps, 2]: the log's positions dt_s, 2·dt_s, ... after now (NaN past the log's end;
-        all NaN for synthetic agents, whose social-force future is not known in advance)."""
+        all NaN for synthetic agents, whose social-force future is not known in advance).
+
+        A track that ends between two samples gets its last logged position at the first sample
+        past its end: otherwise the future would stop up to ``dt_s`` short of where the agent leaves
+        (a 5 m/s biker: 1.5 m; the oracle, which holds the last sample, then hit it, issue 13)."""
         rows = self._rows_of(ids)
         span = int(math.ceil(steps * dt_s / self.dt_s - 1e-9)) + 1
         grid = self.crowd.logged(self.step_index + np.arange(span + 1))[rows]
-        return _sample(grid, np.arange(1, steps + 1) * (dt_s / self.dt_s))
+        ratio = dt_s / self.dt_s
+        out = _sample(grid, np.arange(1, steps + 1) * ratio)
+        gap = ~np.isfinite(out[..., 0])
+        for r in np.flatnonzero(gap.any(axis=1) & np.isfinite(grid[:, 0, 0])):
+            g = int(np.argmax(gap[r]))  # the first missing sample
+            run_end = int(np.argmax(~np.isfinite(grid[r, :, 0]))) - 1  # the track's last step from now on
+            if run_end < (g + 1) * ratio:
+                out[r, g] = grid[r, run_end]
+        return out
 
     def observation_slots(self) -> np.ndarray:
         """int [max_observed_agents]: ids of the present agents nearest first (surface distance), −1 padded."""

@@ -1,0 +1,68 @@
+"""Vectorised robot roll-outs and the at-fault contact test, shared by the safety filter, the sampling
+MPC and the contact forensics (``testbed.runs.forensics``).
+
+``rollout`` is ``testbed.world.robot.clip_command`` followed by ``step_unicycle`` (the world's exact
+arc integration), applied to C candidate command sequences at once with numpy;
+tests/testbed/test_rollout.py checks it against those two functions step by step.
+``at_fault_onsets`` applies the world's contact rule (``testbed.world.contacts``): discs overlapping
+at a step end, at fault when the robot is faster than 0.1 m/s with a velocity component towards the
+partner at the onset.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from testbed.scenario.spec import RobotLimits
+from testbed.world.contacts import AT_FAULT_SPEED_MPS
+
+__all__ = ["at_fault_onsets", "rollout"]
+
+
+def rollout(start: np.ndarray, v_cmd: np.ndarray, w_cmd: np.ndarray, limits: RobotLimits, dt_s: float) -> np.ndarray:
+    """States [C, T+1, 5] (x, y, θ, v, ω) of C command sequences v_cmd, w_cmd [C, T] from ``start`` [5]."""
+    v_cmd, w_cmd = np.broadcast_arrays(np.atleast_2d(np.asarray(v_cmd, float)), np.atleast_2d(np.asarray(w_cmd, float)))
+    c, t = v_cmd.shape
+    out = np.empty((c, t + 1, 5))
+    out[:, 0] = np.asarray(start, float)[None, :5]
+    x, y, th, v, w = (out[:, 0, i].copy() for i in range(5))
+    dv, dw = limits.accel_max_mps2 * dt_s, limits.alpha_max_radps2 * dt_s
+    for k in range(t):
+        v_lo, v_hi = np.maximum(limits.v_min_mps, v - dv), np.minimum(limits.v_max_mps, v + dv)
+        w_lo, w_hi = np.maximum(-limits.omega_max_radps, w - dw), np.minimum(limits.omega_max_radps, w + dw)
+        vk = np.nan_to_num(v_cmd[:, k], nan=0.0)
+        wk = np.nan_to_num(w_cmd[:, k], nan=0.0)
+        v = np.clip(vk, np.minimum(v_lo, v_hi), np.maximum(v_lo, v_hi))
+        w = np.clip(wk, np.minimum(w_lo, w_hi), np.maximum(w_lo, w_hi))
+        straight = np.abs(w) < 1e-6
+        w_safe = np.where(straight, 1.0, w)
+        arc_x = v / w_safe * (np.sin(th + w * dt_s) - np.sin(th))
+        arc_y = -v / w_safe * (np.cos(th + w * dt_s) - np.cos(th))
+        x = x + np.where(straight, v * dt_s * np.cos(th), arc_x)
+        y = y + np.where(straight, v * dt_s * np.sin(th), arc_y)
+        th = np.arctan2(np.sin(th + w * dt_s), np.cos(th + w * dt_s))
+        out[:, k + 1] = np.stack([x, y, th, v, w], axis=1)
+    return out
+
+
+def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray, dt_s: float,
+                    include_start: bool = True) -> np.ndarray:
+    """bool [C]: whether robot path c [C, T+1, 5] has an at-fault contact onset with any partner
+    [P, T+1, 2] (NaN = unknown at that step; reach_m [P] = robot + partner radius).
+
+    ``include_start``: an overlap already present at step 0 counts as an onset there (the forensics'
+    view: the partner appeared on the robot); False ignores contacts that are already on-going."""
+    partners = np.asarray(partners, float)
+    if partners.size == 0:
+        return np.zeros(len(paths), bool)
+    rel = partners[None] - paths[:, None, :, :2]  # [C, P, T+1, 2]
+    d = np.linalg.norm(rel, axis=-1)
+    overlap = np.isfinite(d) & (d < np.asarray(reach_m, float)[None, :, None])
+    before = np.concatenate([np.full(overlap.shape[:2] + (1,), not include_start), overlap[..., :-1]], axis=-1)
+    onset = overlap & ~before
+    vel = np.empty(paths.shape[:2] + (2,))
+    vel[:, 1:] = np.diff(paths[:, :, :2], axis=1) / dt_s
+    vel[:, 0] = paths[:, 0, 3:4] * np.stack([np.cos(paths[:, 0, 2]), np.sin(paths[:, 0, 2])], axis=1)
+    towards = np.einsum("ctd,cptd->cpt", vel, np.nan_to_num(rel)) > 0
+    moving = (np.abs(paths[:, :, 3]) > AT_FAULT_SPEED_MPS)[:, None, :]
+    return (onset & towards & moving).any(axis=(1, 2))
