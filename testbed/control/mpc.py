@@ -31,13 +31,12 @@ position (better conditioning far from the image origin).
 
 from __future__ import annotations
 
-import hashlib
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from testbed.control.base import ControlObservation, ControllerStats, Forecast
-from testbed.control.global_path import CostGrid, GlobalPlanner, ObstacleIndex, ReferencePath, build_cost_grid, obstacle_points
+from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
 from testbed.control.safety import SafetyFilter
@@ -51,7 +50,7 @@ if TYPE_CHECKING:
 __all__ = ["MPCController", "MPCOptions"]
 
 
-class MPCController:
+class MPCController(PathTracking):
     """Model-predictive controller; see the module docstring. ``stats`` reports solve times and fallbacks."""
 
     name = "mpc"
@@ -66,8 +65,7 @@ class MPCController:
         self._problem: MPCProblem | None = None
         self.limits = RobotLimits()
         self.dt_s = 0.1
-        self.path: ReferencePath | None = None
-        self._map_cache: dict[tuple, tuple[CostGrid, ObstacleIndex]] = {}
+        self._init_path_tracking()
         self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s, enabled=o.safety_filter)
         self._reset_state()
 
@@ -79,28 +77,11 @@ class MPCController:
         self.dt_s = float(scenario.dt_s)
         self.goal = np.asarray(scenario.goal, dtype=float)
         self._lbx, self._ubx = self.problem.bounds(self.limits)
-        inflate = self.limits.radius_m + o.static_margin_m
-        self.grid, self.obstacles = self._scene_maps(scene, inflate)
-        self.planner = GlobalPlanner(self.grid, self.goal, preferred_clearance_m=max(o.preferred_clearance_m, inflate))
-        self.path = self.planner.path_from(np.asarray(scenario.robot_start[:2], float))
+        self._reset_path(scenario, scene)
         self._weights = np.array([getattr(o, n) for n in WEIGHT_NAMES], dtype=float)
         self._reset_state()
         self._stats["path_found"] = self.path.found
         self._stats["path_length_m"] = self.path.length_m
-
-    def _scene_maps(self, scene: "Scene", inflate_m: float) -> tuple[CostGrid, ObstacleIndex]:
-        """The cost grid and obstacle points of a scene, cached per controller: a sweep runs many
-        episodes per scene, and these (a distance transform of the full-resolution mask) were
-        most of each reset (median reset 133 ms before this cache, measured on little_0 and quad_1)."""
-        o = self.options
-        key = (scene.scene_id, scene.walkable.shape, scene.meters_per_pixel, hashlib.sha1(scene.walkable.tobytes()).hexdigest(),
-               o.grid_cell_m, inflate_m, o.obstacle_spacing_m)
-        if key not in self._map_cache:
-            if len(self._map_cache) >= 16:
-                self._map_cache.pop(next(iter(self._map_cache)))
-            self._map_cache[key] = (build_cost_grid(scene, o.grid_cell_m, inflate_m),
-                                    ObstacleIndex(obstacle_points(scene, o.obstacle_spacing_m)))
-        return self._map_cache[key]
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
@@ -114,7 +95,7 @@ class MPCController:
         return self._problem
 
     def _reset_state(self) -> None:
-        self._s_m = 0.0
+
         self._prev: np.ndarray | None = None  # last successful solution (world frame), decision vector
         self._cold_next = False  # after a failed solve, the next one starts from a cold guess
         self._prev_time = 0.0
@@ -236,18 +217,6 @@ class MPCController:
         return self._brake(robot, observation.time_s)
 
     # ---------------------------------------------------------------- helpers
-    def _carrots(self, xy: np.ndarray) -> np.ndarray:
-        """Arc lengths [N] of the carrots: moving along the reference path ahead of the robot's projection."""
-        o = self.options
-        s, dist = self.path.project(xy, self._s_m)
-        if dist > o.reroute_distance_m:  # far off the path: re-extract it from here (Dijkstra field is reused)
-            self.path = self.planner.path_from(xy)
-            self._stats["reroutes"] += 1
-            s, dist = 0.0, 0.0
-        self._s_m = s
-        speed = min(o.ref_speed_mps, self.limits.v_max_mps)
-        return np.minimum(s + speed * self.t_s, self.path.length_m)
-
     def _guess(self, robot: np.ndarray, time_s: float, carrot_s: np.ndarray) -> np.ndarray:
         """World-frame initial guess: the previous solution shifted in time, else the carrots (cold)."""
         prob, n, o = self.problem, self.options.horizon_steps, self.options

@@ -40,11 +40,17 @@ def evasive_manoeuvres(limits: RobotLimits, v0: float) -> list[tuple[str, float,
 @dataclass(frozen=True)
 class SafetyFilter:
     """Attributes: probability_floor (modes below it are ignored), horizon_s (roll-out length),
-    margin_m (added to the disc radii), enabled."""
+    margin_m (added to the disc radii), enabled.
+
+    Each agent's reach also grows by its speed × ``forecast.dt_s / 4`` (at most ``max_speed_margin_m``):
+    forecasts are 0.4 s samples, interpolated linearly, and an agent that jitters or swerves between
+    two samples (the nexus_5 cars' annotations jump 0.3-0.7 m per 0.1 s) is elsewhere in between.
+    The speed is the larger of the observed one and the fastest step of its modes."""
 
     probability_floor: float = 0.1
     horizon_s: float = 2.0
     margin_m: float = 0.05
+    max_speed_margin_m: float = 0.3
     enabled: bool = True
 
     def partners(self, observation: ControlObservation, forecast: Forecast, dt_s: float,
@@ -58,9 +64,15 @@ class SafetyFilter:
             future = forecast.positions_at(t)[valid]  # [M, K, T+1, 2]
             prob = np.asarray(forecast.probabilities, float)[valid]
             keep = (prob >= self.probability_floor) | (prob >= prob.max(axis=1, keepdims=True))
-            r = np.repeat(np.asarray(forecast.radius_m, float)[valid][:, None], prob.shape[1], axis=1)
+            speed = np.linalg.norm(np.diff(forecast.trajectories[valid], axis=2), axis=-1).max(axis=(1, 2)) / forecast.dt_s
+            vel = np.asarray(observation.agent_velocities, float).reshape(-1, 2)
+            rows = np.flatnonzero(valid)
+            seen = rows < len(vel)
+            speed[seen] = np.fmax(speed[seen], np.linalg.norm(np.nan_to_num(vel[rows[seen]]), axis=1))
+            grow = np.minimum(self.max_speed_margin_m, speed * forecast.dt_s / 4)
+            r = np.asarray(forecast.radius_m, float)[valid] + grow
             pos.append(future[keep])
-            reach.append(r[keep])
+            reach.append(np.repeat(r[:, None], prob.shape[1], axis=1)[keep])
         obs = np.asarray(observation.agent_positions, float).reshape(-1, 2)
         ids = observation.agent_ids
         has_fc = np.zeros(len(obs), bool)
