@@ -1,7 +1,7 @@
 """Robot controllers: the :class:`Controller` protocol, the MPC, simple baselines, and a registry.
 
 ``load_controller(name_or_path, **options)`` builds a controller by name (``mpc``,
-``straight``) or by import path ``package.module:ClassName`` (a team's own planner, called
+``sampling``, ``straight``) or by import path ``package.module:ClassName`` (a team's own planner, called
 with ``**options``), so ``load_controller(scenario.controller, **scenario.options)`` is all an
 episode runner needs.
 """
@@ -28,11 +28,17 @@ def _straight(**options: Any) -> Controller:
     return StraightController(StraightOptions.from_dict(options))
 
 
-CONTROLLERS: dict[str, Callable[..., Controller]] = {"mpc": _mpc, "straight": _straight}
+def _sampling(**options: Any) -> Controller:
+    from testbed.control.sampling import SamplingController, SamplingOptions
+
+    return SamplingController(SamplingOptions.from_dict(options))
+
+
+CONTROLLERS: dict[str, Callable[..., Controller]] = {"mpc": _mpc, "sampling": _sampling, "straight": _straight}
 
 
 def load_controller(name_or_path: str, **options: Any) -> Controller:
-    """A new controller: ``mpc``, ``straight`` or ``package.module:ClassName`` (instantiated with ``**options``).
+    """A new controller: ``mpc``, ``sampling``, ``straight`` or ``package.module:ClassName`` (instantiated with ``**options``).
 
     Raises:
         ValueError: unknown name (the message lists the valid ones), a module that cannot be imported

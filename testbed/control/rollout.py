@@ -22,6 +22,7 @@ __all__ = ["at_fault_onsets", "rollout"]
 def rollout(start: np.ndarray, v_cmd: np.ndarray, w_cmd: np.ndarray, limits: RobotLimits, dt_s: float) -> np.ndarray:
     """States [C, T+1, 5] (x, y, θ, v, ω) of C command sequences v_cmd, w_cmd [C, T] from ``start`` [5]."""
     v_cmd, w_cmd = np.broadcast_arrays(np.atleast_2d(np.asarray(v_cmd, float)), np.atleast_2d(np.asarray(w_cmd, float)))
+    v_cmd, w_cmd = np.nan_to_num(v_cmd, nan=0.0), np.nan_to_num(w_cmd, nan=0.0)  # clip_command: non-finite -> 0
     c, t = v_cmd.shape
     out = np.empty((c, t + 1, 5))
     out[:, 0] = np.asarray(start, float)[None, :5]
@@ -30,8 +31,7 @@ def rollout(start: np.ndarray, v_cmd: np.ndarray, w_cmd: np.ndarray, limits: Rob
     for k in range(t):
         v_lo, v_hi = np.maximum(limits.v_min_mps, v - dv), np.minimum(limits.v_max_mps, v + dv)
         w_lo, w_hi = np.maximum(-limits.omega_max_radps, w - dw), np.minimum(limits.omega_max_radps, w + dw)
-        vk = np.nan_to_num(v_cmd[:, k], nan=0.0)
-        wk = np.nan_to_num(w_cmd[:, k], nan=0.0)
+        vk, wk = v_cmd[:, k], w_cmd[:, k]
         v = np.clip(vk, np.minimum(v_lo, v_hi), np.maximum(v_lo, v_hi))
         w = np.clip(wk, np.minimum(w_lo, w_hi), np.maximum(w_lo, w_hi))
         straight = np.abs(w) < 1e-6

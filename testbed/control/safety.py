@@ -99,11 +99,11 @@ class SafetyFilter:
         moves = [("command", v, w)] + [(f"brake/turn={w:+.2f}", limits.v_min_mps, w)] + evasive_manoeuvres(limits, float(robot[3]))
         v_cmd = np.array([[mv] + [limits.v_min_mps if i == 0 else mv] * (steps - 1) for i, (_, mv, _) in enumerate(moves)])
         w_cmd = np.array([[mw] * steps for _, _, mw in moves])
-        paths = rollout(robot, v_cmd, w_cmd, limits, dt_s)
-        hit = at_fault_onsets(paths, partners, reach, dt_s, include_start=False)
-        if not hit[0]:
+        first = rollout(robot, v_cmd[:1], w_cmd[:1], limits, dt_s)
+        if not at_fault_onsets(first, partners, reach, dt_s, include_start=False)[0]:
             return command, ""
-        for (name, mv, mw), h in zip(moves[1:], hit[1:]):
+        hit = at_fault_onsets(rollout(robot, v_cmd[1:], w_cmd[1:], limits, dt_s), partners, reach, dt_s, include_start=False)
+        for (name, mv, mw), h in zip(moves[1:], hit):
             if not h:
                 return (mv, mw), name
         return (limits.v_min_mps, w), f"brake/turn={w:+.2f} (none clear)"
