@@ -27,9 +27,10 @@ from testbed.world.robot import RobotState, clip_command, step_unicycle
 from testbed.world.scene import Scene
 
 __all__ = [
-    "AGENT_RADIUS_M", "Case", "CaseResult", "ControlObservation", "RobotState", "bimodal_case", "clip_command",
-    "head_on_case", "obstacle_case", "overlap_case", "plaza_scene", "polyline_track", "run_case", "step_unicycle",
-    "turning_track",
+    "AGENT_RADIUS_M", "Case", "CaseResult", "ControlObservation", "RobotState", "bimodal_case", "biker_track_end_case",
+    "case_episode", "case_record", "clip_command", "ending_track", "head_on_case", "obstacle_case", "overlap_case",
+    "plaza_scene", "polyline_track", "run_case", "spawn_on_robot_case", "spawned_track", "step_unicycle", "turning_track",
+    "visible_head_on_case",
 ]
 
 FORECAST_STEPS = HORIZON_STEPS
@@ -116,6 +117,7 @@ class Case:
             else:
                 pos = now(t_issue)
                 vel = (now(t_issue) - now(t_issue - 0.4)) / 0.4 if self.prediction == "cv" else np.zeros(2)
+                vel = np.nan_to_num(vel)  # an agent that appeared less than 0.4 s ago: predicted to stay
                 traj[i, 0] = pos[None] + (future - t_issue)[:, None] * vel[None]
                 probs[i, 0] = 1.0
         return Forecast(traj, probs, np.full(m, AGENT_RADIUS_M), np.ones(m, bool), 0.0, FORECAST_DT_S)
@@ -134,8 +136,9 @@ class CaseForecaster(SceneFreeForecaster):
         t = self.clock()
         fc = self.case.forecast(t)
         truth_now = np.array([f(t) for f in self.case.truth]).reshape(-1, 2)
-        rows = np.argmin(np.linalg.norm(history[:, -1, None, :] - truth_now[None], axis=2), axis=1)
-        return Prediction(fc.trajectories[rows, :, 1:], fc.probabilities[rows])
+        d = np.linalg.norm(history[:, -1, None, :] - truth_now[None], axis=2)
+        rows = np.argmin(np.where(np.isfinite(d), d, np.inf), axis=1)  # absent agents (NaN truth) never match
+        return Prediction(np.nan_to_num(fc.trajectories[rows, :, 1:]), fc.probabilities[rows])
 
 
 def case_tracks(case: Case, params: CrowdParams = CrowdParams()) -> AgentTracks:
@@ -186,17 +189,32 @@ class CaseResult:
         return float(d - self.case.scenario.robot.radius_m)
 
 
+def case_episode(case: Case, controller: Controller, record_plans: bool = False, forecaster=None) -> Episode:
+    """The case's episode in the core, not yet stepped: the case's scripted forecast, or ``forecaster``
+    (e.g. the oracle, which then reads the scripted tracks as the log)."""
+    sc = case.scenario.with_(duration_s=case.duration_s, goal_tolerance_m=GOAL_TOLERANCE_M)
+    config = EpisodeConfig(recorder=RecorderConfig(radius_m=1e6, keep_modes=0, keep_plans=record_plans))
+    world = World(sc, case.scene, LoggedCrowd(case_tracks(case), "replay", CrowdParams(), case.scene), config.recorder,
+                  check_start=False)
+    fc = forecaster if forecaster is not None else CaseForecaster(case, lambda: world.time_s)
+    return Episode(sc, fc, controller, config=config, world=world)
+
+
+def case_record(case: Case, controller: Controller, forecaster=None):
+    """Run the case to its end and return its ``EpisodeRecord`` (arrays in memory), as ``testbed run`` records it."""
+    from dataclasses import asdict
+
+    episode = case_episode(case, controller, forecaster=forecaster)
+    while not episode.done:
+        episode.step()
+    return episode.record(case.name, {"scenario": {"robot": asdict(case.scenario.robot)}})
+
+
 def run_case(case: Case, controller: Controller, record_plans: bool = False) -> CaseResult:
     """Closed loop at ``scenario.dt_s`` for ``case.duration_s`` through the episode core (ends within
     0.2 m of the goal)."""
-    from testbed.control.mpc import MPCController
-
-    sc = case.scenario.with_(duration_s=case.duration_s, goal_tolerance_m=GOAL_TOLERANCE_M)
-    tracks = case_tracks(case)
-    config = EpisodeConfig(recorder=RecorderConfig(radius_m=1e6, keep_modes=0, keep_plans=record_plans))
-    world = World(sc, case.scene, LoggedCrowd(tracks, "replay", CrowdParams(), case.scene), config.recorder,
-                  check_start=False)
-    episode = Episode(sc, CaseForecaster(case, lambda: world.time_s), controller, config=config, world=world)
+    episode = case_episode(case, controller, record_plans)
+    world = episode.world
     while not episode.done:
         episode.step()
     rec, arr = world.recorder, world.recorder.arrays()
@@ -206,7 +224,7 @@ def run_case(case: Case, controller: Controller, record_plans: bool = False) -> 
     known = cols < len(arr["agent_ids"])
     agents[:, known] = arr["agent_xy"][:steps, cols[known]]
     plans = [None if p is None or not np.isfinite(p).any() else p for p in arr.get("plans", [])] if record_plans else []
-    stats = controller.stats if isinstance(controller, MPCController) else {}
+    stats = controller.stats if isinstance(getattr(controller, "stats", None), dict) else {}
     return CaseResult(case, np.asarray(rec.times_s[:steps]), np.asarray(rec.robot[:steps]), agents,
                       np.asarray(rec.requested), stats, plans)
 
@@ -248,3 +266,46 @@ def overlap_case() -> Case:
     """(4) An agent stands on top of the robot at the start (infeasible clearance constraints)."""
     stand = polyline_track(np.array([[3.2, 10.0], [3.2, 10.0]]), 0.0)
     return Case("overlap", plaza_scene(), _scenario((3.0, 10.0, 0.0), (17.0, 10.0)), [stand], prediction="static", duration_s=2.0)
+
+
+def ending_track(x_m: float, y_end_m: float, speed_mps: float, t_end_s: float) -> Callable[[float], np.ndarray]:
+    """An agent moving +y at ``speed_mps`` along x = ``x_m`` whose track ends (NaN) after ``t_end_s`` at ``y_end_m``."""
+    def at(t):
+        t = np.asarray(t, float)
+        p = np.stack([np.full_like(t, x_m), y_end_m - speed_mps * (t_end_s - t)], axis=-1)
+        return np.where((t <= t_end_s + 1e-9)[..., None], p, np.nan)
+
+    return at
+
+
+def spawned_track(start: tuple[float, float], velocity: tuple[float, float], t_spawn_s: float) -> Callable[[float], np.ndarray]:
+    """An agent absent (NaN) before ``t_spawn_s``, then at ``start`` moving at constant ``velocity``."""
+    def at(t):
+        t = np.asarray(t, float)
+        p = np.asarray(start, float) + (t - t_spawn_s)[..., None] * np.asarray(velocity, float)
+        return np.where((t >= t_spawn_s - 1e-9)[..., None], p, np.nan)
+
+    return at
+
+
+def biker_track_end_case() -> Case:
+    """(5) little_0_001's first at-fault contact, made analytic: the robot starts at rest, a 6 m/s "biker"
+    crosses 1.5 m ahead and its track ends 0.3 m past the robot's line, between two 0.4 s forecast
+    samples. The oracle used to hold the last sample (1.5 m short), the MPC drove into the gap and hit
+    it at t = 1.8 s (before issue 13's fix of ``World.logged_future``)."""
+    biker = ending_track(3.5, 10.3, 6.0, 1.9)
+    return Case("biker_track_end", plaza_scene(), _scenario((2.0, 10.0, 0.0), (16.0, 10.0)), [biker], prediction="cv", duration_s=20.0)
+
+
+def spawn_on_robot_case() -> Case:
+    """(6) Provably unavoidable: at t = 1 s an agent appears 0.5 m (surface) ahead of the robot, which drives
+    at 1 m/s, and runs onto it at 8 m/s; the contact comes 0.06 s later, the robot needs 0.67 s to stop."""
+    return Case("spawn_on_robot", plaza_scene(), _scenario((2.0, 10.0, 0.0), (18.0, 10.0)),
+                [spawned_track((3.82, 10.0), (-8.0, 0.0), 1.0)], prediction="cv", duration_s=3.0)
+
+
+def visible_head_on_case() -> Case:
+    """(7) Provably avoidable: a pedestrian visible from t = 0, 10 m ahead, walks head-on at 1.2 m/s onto
+    a robot that keeps driving (contact after ~4 s; braking at first sight stops it in 0.67 s)."""
+    walker = polyline_track(np.array([[12.0, 10.0], [-10.0, 10.0]]), 1.2)
+    return Case("visible_head_on", plaza_scene(), _scenario((2.0, 10.0, 0.0), (18.0, 10.0)), [walker], prediction="cv", duration_s=8.0)
