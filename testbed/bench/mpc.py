@@ -60,10 +60,46 @@ class _FanCase(Case):
         return Forecast(traj, probs, np.full(m, AGENT_RADIUS_M), np.ones(m, bool), 0.0, FORECAST_DT_S)
 
 
+def _bench_solver(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, options: dict) -> dict[str, Any]:
+    """One MPC row: solver time per step (the NLP solve alone)."""
+    opts = MPCOptions.from_dict({"max_agents": n_agents, "max_modes": n_modes, "solver": solver, "fallback_solver": "none",
+                                 "time_budget_s": 10.0, "min_mode_probability": 0.0, "consider_radius_m": 1e3, **options})
+    ctrl = MPCController(opts)
+    t0 = time.perf_counter()
+    ctrl.problem  # noqa: B018 - build outside the timed solves
+    build_s = time.perf_counter() - t0
+    case = _FanCase(n_agents, n_modes, seed)
+    case.duration_s = solves * case.scenario.dt_s
+    st = run_case(case, ctrl).stats
+    return _times(st["solve_times_ms"]) | {
+        "mean_iter": float(np.mean(st["iterations"])), "failure_rate": st["failures"] / max(st["steps"], 1),
+        "fallback_rate": float(st["fallback_rate"]), "build_s": round(build_s, 3)}
+
+
+def _bench_sampling(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, options: dict) -> dict[str, Any]:
+    """One sampling-MPC row: the whole ``act`` per step (slots, roll-outs, costs, safety filter);
+    ``mean_iter`` is the number of samples."""
+    from testbed.control.sampling import SamplingController, SamplingOptions
+
+    ctrl = SamplingController(SamplingOptions(max_agents=n_agents, max_modes=n_modes, min_mode_probability=0.0,
+                                              consider_radius_m=1e3))
+    case = _FanCase(n_agents, n_modes, seed)
+    case.duration_s = solves * case.scenario.dt_s
+    st = run_case(case, ctrl).stats
+    return _times(st["step_ms"]) | {"mean_iter": float(ctrl.options.samples), "failure_rate": 0.0,
+                                    "fallback_rate": st["fallback_steps"] / max(st["steps"], 1), "build_s": 0.0}
+
+
+def _times(ms: list[float]) -> dict[str, Any]:
+    t = np.asarray(ms, float)
+    return {"solves": int(t.size), "p50_ms": float(np.percentile(t, 50)), "p95_ms": float(np.percentile(t, 95)),
+            "max_ms": float(t.max())}
+
+
 def bench_mpc(
     agents: Iterable[int] = (1, 5, 10, 20),
     modes: Iterable[int] = (1, 3, 5),
-    solvers: Iterable[str] = ("fatrop", "ipopt"),
+    solvers: Iterable[str] = ("fatrop", "ipopt", "sampling"),
     solves: int = 30,
     quick: bool = False,
     seed: int = 0,
@@ -73,7 +109,8 @@ def bench_mpc(
 
     Args:
         agents, modes: the grid of configurations (slots = agents × modes).
-        solvers: solvers to time (each alone, no solver fallback).
+        solvers: solvers to time (each alone, no solver fallback); ``sampling`` times the sampling MPC
+            (``testbed.control.sampling``) on the same crowd, its whole ``act`` per step.
         solves: closed-loop steps (= solves) per configuration; ``quick`` caps it at 10 and the
             grid at agents (1, 10) × modes (1, 3).
         seed: seeds the crowd.
@@ -93,24 +130,9 @@ def bench_mpc(
     for n_agents in agents:
         for n_modes in modes:
             for solver in solvers:
-                opts = MPCOptions.from_dict({"max_agents": n_agents, "max_modes": n_modes, "solver": solver, "fallback_solver": "none", "time_budget_s": 10.0, "min_mode_probability": 0.0, "consider_radius_m": 1e3, **options})
-                ctrl = MPCController(opts)
-                t0 = time.perf_counter()
-                ctrl.problem  # noqa: B018 - build outside the timed solves
-                build_s = time.perf_counter() - t0
-                case = _FanCase(n_agents, n_modes, seed)
-                case.duration_s = solves * case.scenario.dt_s
-                st = run_case(case, ctrl).stats
-                t = np.asarray(st["solve_times_ms"])
-                rows.append(
-                    {
-                        "agents": n_agents, "modes": n_modes, "solver": solver, "slots": n_agents * n_modes,
-                        "solves": int(t.size), "p50_ms": float(np.percentile(t, 50)), "p95_ms": float(np.percentile(t, 95)),
-                        "max_ms": float(t.max()), "mean_iter": float(np.mean(st["iterations"])),
-                        "failure_rate": st["failures"] / max(st["steps"], 1), "fallback_rate": float(st["fallback_rate"]),
-                        "build_s": round(build_s, 3),
-                    }
-                )  # fmt: skip
+                bench = _bench_sampling if solver == "sampling" else _bench_solver
+                rows.append({"agents": n_agents, "modes": n_modes, "solver": solver, "slots": n_agents * n_modes,
+                             **bench(n_agents, n_modes, solver, solves, seed, options)})
     base = MPCOptions.from_dict(options)
     return {
         "configs": rows,

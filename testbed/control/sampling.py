@@ -185,6 +185,16 @@ class SamplingController(PathTracking):
         seqs[..., 1] = np.clip(seqs[..., 1], -lim.omega_max_radps, lim.omega_max_radps)
         return seqs[..., 0], seqs[..., 1]
 
+    def _relevant_pairs(self, robot_xy: np.ndarray, slots) -> tuple[np.ndarray, np.ndarray]:
+        """(slot, step) index pairs where the slot's agent is within reach of some candidate: no roll-out
+        is farther than v_max·t from the robot, and the proximity cost is < 1e-4 beyond ~9 decay lengths.
+        Pruning them is exact to that tolerance and what keeps 20 agents × 5 modes inside 10 ms."""
+        o = self.options
+        used = slots.agent >= 0
+        gap = np.linalg.norm(slots.positions - robot_xy[None, None], axis=-1)  # [S, N]
+        reach = self.limits.v_max_mps * self.t_s[None] + slots.clearance_m[:, None] + 9.0 * o.proximity_length_m
+        return np.nonzero(used[:, None] & (gap <= reach))
+
     def _cost(self, paths: np.ndarray, v_cmd: np.ndarray, w_cmd: np.ndarray, carrot_s: np.ndarray, slots) -> tuple[np.ndarray, np.ndarray]:
         """Cost [C] of each roll-out and its largest clearance violation of a likely mode at step 1 [C]."""
         o = self.options
@@ -200,15 +210,19 @@ class SamplingController(PathTracking):
         cols = np.clip((pos[..., 0] / grid.cell_m).astype(int), 0, grid.shape[1] - 1)
         wall = np.maximum(0.0, grid.inflate_m - grid.clearance_m[rows, cols])
         cost += o.w_obstacle * (wall + wall**2).sum(1)
-        used = slots.agent >= 0
         first = np.zeros(len(paths))
-        if used.any():
-            d = np.linalg.norm(pos[:, None] - slots.positions[used][None], axis=-1)  # [C, S, N]
-            need, w = slots.clearance_m[used][None, :, None], slots.weight[used][None, :, None]
+        s_idx, k_idx = self._relevant_pairs(paths[0, 0, :2], slots)
+        if s_idx.size:
+            # [C, P] over the (slot, step) pairs in reach, float32 (cm-level errors; half the memory traffic)
+            p32, a32 = pos.astype(np.float32), slots.positions.astype(np.float32)
+            dx = p32[:, k_idx, 0] - a32[s_idx, k_idx, 0]
+            dy = p32[:, k_idx, 1] - a32[s_idx, k_idx, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            need, w = slots.clearance_m[s_idx].astype(np.float32), slots.weight[s_idx].astype(np.float32)
             viol = np.maximum(0.0, need - d)
-            cost += o.w_collision * (np.maximum(w, o.min_slack_weight) * (viol + viol**2)).sum((1, 2))
-            cost += o.w_proximity * (w * np.exp(-(d - need) / o.proximity_length_m)).sum((1, 2))
-            likely = slots.weight[used] >= 0.5
+            cost += o.w_collision * ((viol + viol * viol) @ np.maximum(w, np.float32(o.min_slack_weight)))
+            cost += o.w_proximity * (np.exp((need - d) / np.float32(o.proximity_length_m)) @ w)
+            likely = (k_idx == 0) & (w >= 0.5)
             if likely.any():
-                first = viol[:, likely, 0].max(axis=1)
+                first = viol[:, likely].max(axis=1)
         return cost, first
