@@ -46,20 +46,21 @@ def rollout(start: np.ndarray, v_cmd: np.ndarray, w_cmd: np.ndarray, limits: Rob
 
 
 def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray, dt_s: float,
-                    include_start: bool = True) -> np.ndarray:
+                    while_overlapping: bool = False) -> np.ndarray:
     """bool [C]: whether robot path c [C, T+1, 5] has an at-fault contact onset with any partner
-    [P, T+1, 2] (NaN = unknown at that step; reach_m [P] = robot + partner radius).
+    [P, T+1, 2] (NaN = unknown at that step; reach_m [P] = robot + partner radius). An overlap already
+    present at step 0 is an onset there (the forensics' view: the partner appeared on the robot).
 
-    ``include_start``: an overlap already present at step 0 counts as an onset there (the forensics'
-    view: the partner appeared on the robot); False ignores contacts that are already on-going."""
+    ``while_overlapping``: stricter, for the safety filter: every step inside the reach counts, not only
+    the onsets, so the robot may not keep moving towards an agent it is already (nearly) touching."""
     partners = np.asarray(partners, float)
     if partners.size == 0:
         return np.zeros(len(paths), bool)
     rel = partners[None] - paths[:, None, :, :2]  # [C, P, T+1, 2]
     d = np.linalg.norm(rel, axis=-1)
     overlap = np.isfinite(d) & (d < np.asarray(reach_m, float)[None, :, None])
-    before = np.concatenate([np.full(overlap.shape[:2] + (1,), not include_start), overlap[..., :-1]], axis=-1)
-    onset = overlap & ~before
+    before = np.concatenate([np.zeros(overlap.shape[:2] + (1,), bool), overlap[..., :-1]], axis=-1)
+    onset = overlap if while_overlapping else overlap & ~before
     vel = np.empty(paths.shape[:2] + (2,))
     vel[:, 1:] = np.diff(paths[:, :, :2], axis=1) / dt_s
     vel[:, 0] = paths[:, 0, 3:4] * np.stack([np.cos(paths[:, 0, 2]), np.sin(paths[:, 0, 2])], axis=1)

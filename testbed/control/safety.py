@@ -7,8 +7,8 @@ controller's command against the forecast modes whose probability is at least ``
 
 1. roll the robot out (``testbed.control.rollout``, the world's model) over ``horizon_s``: the
    command for one step, then braking at the limit with the command's turn rate held;
-2. if that roll-out has an at-fault contact onset with any such mode (discs overlapping, robot
-   moving towards the partner; already-overlapping pairs are ignored), try the evasive manoeuvres of
+2. if that roll-out is at fault with any such mode at any step (discs, with a margin, overlapping
+   while the robot moves towards the partner faster than 0.1 m/s), try the evasive manoeuvres of
    the contact forensics (brake / hold speed / full speed × turn rates), braking ones first, and send
    the first that stays clear; if none does, brake with the command's turn rate (the least speed at
    any contact).
@@ -99,10 +99,13 @@ class SafetyFilter:
         moves = [("command", v, w)] + [(f"brake/turn={w:+.2f}", limits.v_min_mps, w)] + evasive_manoeuvres(limits, float(robot[3]))
         v_cmd = np.array([[mv] + [limits.v_min_mps if i == 0 else mv] * (steps - 1) for i, (_, mv, _) in enumerate(moves)])
         w_cmd = np.array([[mw] * steps for _, _, mw in moves])
-        first = rollout(robot, v_cmd[:1], w_cmd[:1], limits, dt_s)
-        if not at_fault_onsets(first, partners, reach, dt_s, include_start=False)[0]:
+        def at_fault(v_seq: np.ndarray, w_seq: np.ndarray) -> np.ndarray:  # the present (step 0) cannot be changed
+            paths = rollout(robot, v_seq, w_seq, limits, dt_s)[:, 1:]
+            return at_fault_onsets(paths, partners[:, 1:], reach, dt_s, while_overlapping=True)
+
+        if not at_fault(v_cmd[:1], w_cmd[:1])[0]:
             return command, ""
-        hit = at_fault_onsets(rollout(robot, v_cmd[1:], w_cmd[1:], limits, dt_s), partners, reach, dt_s, include_start=False)
+        hit = at_fault(v_cmd[1:], w_cmd[1:])
         for (name, mv, mw), h in zip(moves[1:], hit):
             if not h:
                 return (mv, mw), name

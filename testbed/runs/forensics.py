@@ -66,6 +66,8 @@ class ContactForensics:
         robot_speed_at_first_sight_mps: the robot's recorded speed at ``k0``.
         partner_speed_mps: the partner's mean speed over the second before the contact.
         known_until_s: the last time the partner's position is recorded in the check window.
+        last_avoidable_s: the latest step along the robot's actual path from which a manoeuvre still
+            avoids it (how late the controller left it; NaN when unavoidable).
     """
 
     contact: Contact
@@ -76,6 +78,7 @@ class ContactForensics:
     robot_speed_at_first_sight_mps: float
     partner_speed_mps: float
     known_until_s: float
+    last_avoidable_s: float = float("nan")
 
 
 def _limits(rec: EpisodeRecord) -> RobotLimits:
@@ -92,6 +95,16 @@ def _run(mask: np.ndarray, k: int) -> tuple[int, int]:
     while hi + 1 < len(mask) and mask[hi + 1]:
         hi += 1
     return lo, hi
+
+
+def _first_clear(start: np.ndarray, steps: int, partner: np.ndarray, reach: float, limits: RobotLimits, dt_s: float) -> str:
+    """The first evasive manoeuvre from ``start`` with no at-fault onset against ``partner`` [steps+1, 2], or ''."""
+    moves = evasive_manoeuvres(limits, float(start[3]))
+    v_cmd = np.repeat([[m[1]] for m in moves], max(steps, 1), axis=1)
+    w_cmd = np.repeat([[m[2]] for m in moves], max(steps, 1), axis=1)
+    paths = rollout(start, v_cmd, w_cmd, limits, dt_s)[:, : steps + 1]
+    hit = at_fault_onsets(paths, partner[None], np.array([reach]), dt_s)
+    return next((m[0] for m, h in zip(moves, hit) if not h), "")
 
 
 def _classify(rec: EpisodeRecord, c: Contact, arr: dict[str, np.ndarray], limits: RobotLimits) -> ContactForensics:
@@ -112,15 +125,13 @@ def _classify(rec: EpisodeRecord, c: Contact, arr: dict[str, np.ndarray], limits
     reach = rec.robot_radius_m + float(arr["agent_radius_m"][j])
     k1 = max(k0, kc - int(round(1.0 / rec.dt_s)))
     speed = float(np.linalg.norm(np.diff(xy[k1 : kc + 1], axis=0), axis=1).mean() / rec.dt_s) if kc > k1 else float("nan")
-    moves = evasive_manoeuvres(limits, float(robot[k0, 3]))
-    steps = k_end - k0
-    v_cmd = np.repeat([[m[1]] for m in moves], steps, axis=1)
-    w_cmd = np.repeat([[m[2]] for m in moves], steps, axis=1)
-    paths = rollout(robot[k0], v_cmd, w_cmd, limits, rec.dt_s)
-    hit = at_fault_onsets(paths, partner[None], np.array([reach]), rec.dt_s)
-    verdict = next((m[0] for m, h in zip(moves, hit) if not h), "")
+    verdict = _first_clear(robot[k0], k_end - k0, partner, reach, limits, rec.dt_s)
+    last = float("nan")
+    if verdict:
+        k = next(k for k in range(kc, k0 - 1, -1) if _first_clear(robot[k], k_end - k, xy[k : k_end + 1], reach, limits, rec.dt_s))
+        last = float(times[k])
     return ContactForensics(c, bool(verdict), verdict, float(times[k0]), float(np.linalg.norm(xy[k0] - robot[k0, :2])),
-                            float(robot[k0, 3]), speed, float(times[k_end]))
+                            float(robot[k0, 3]), speed, float(times[k_end]), last)
 
 
 def classify_contacts(rec: EpisodeRecord) -> list[ContactForensics]:
