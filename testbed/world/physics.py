@@ -376,7 +376,7 @@ class World:
         for r in np.flatnonzero(gap.any(axis=1) & np.isfinite(grid[:, 0, 0])):
             g = int(np.argmax(gap[r]))  # the first missing sample
             run_end = int(np.argmax(~np.isfinite(grid[r, :, 0]))) - 1  # the track's last step from now on
-            if run_end < (g + 1) * ratio:
+            if g * ratio + 1e-9 < run_end < (g + 1) * ratio:  # it ended strictly between samples g-1 and g
                 out[r, g] = grid[r, run_end]
         return out
 
