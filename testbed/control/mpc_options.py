@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+from testbed.control.safety import SafetyFilter
 from testbed.options import check_ranges, from_options
 
 SOLVERS = ("fatrop", "ipopt")
@@ -133,9 +134,9 @@ class MPCOptions:
     w_slack: float = 1000.0
     w_static_slack: float = 1000.0
     min_slack_weight: float = 0.02
-    safety_filter: bool = True
-    safety_probability_floor: float = 0.1
-    safety_horizon_s: float = 2.0
+    safety_filter: bool = SafetyFilter.enabled
+    safety_probability_floor: float = SafetyFilter.probability_floor
+    safety_horizon_s: float = SafetyFilter.horizon_s
 
     def __post_init__(self) -> None:
         for name in ("horizon_steps", "max_agents", "max_modes", "static_slots", "max_iter"):

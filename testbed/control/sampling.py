@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from testbed.control.base import ControlObservation, ControllerStats, Forecast
+from testbed.control.mpc_options import MPCOptions as _MPC
 from testbed.control.path_tracking import PathTracking
 from testbed.control.rollout import rollout
 from testbed.control.safety import SafetyFilter
@@ -45,41 +46,41 @@ __all__ = ["SamplingController", "SamplingOptions"]
 @dataclass(frozen=True)
 class SamplingOptions:
     """Options of :class:`SamplingController`; the path, slot and safety options mean what they mean in
-    ``MPCOptions``. samples: candidates per step (≥ the lattice of ``lattice_speeds`` × ``lattice_turns``
+    ``MPCOptions`` and take its defaults. samples: candidates per step (≥ the lattice of ``lattice_speeds`` × ``lattice_turns``
     + 1); noise_v_mps / noise_w_radps: std of the perturbations of the previous best; w_*: cost weights
     (w_collision on the clearance violation, w_obstacle on the wall clearance violation); seed: the
     noise generator (reset per episode, so episodes reproduce)."""
 
-    horizon_steps: int = 16
-    step_s: float = 0.3
+    horizon_steps: int = _MPC.horizon_steps
+    step_s: float = _MPC.step_s
     samples: int = 256
     lattice_speeds: int = 5
     lattice_turns: int = 7
     noise_v_mps: float = 0.3
     noise_w_radps: float = 0.5
     max_agents: int = 20
-    max_modes: int = 3
-    consider_radius_m: float = 8.0
-    min_mode_probability: float = 0.02
-    safety_margin_m: float = 0.2
-    static_margin_m: float = 0.1
-    ref_speed_mps: float = 1.0
-    grid_cell_m: float = 0.2
-    preferred_clearance_m: float = 1.0
-    obstacle_spacing_m: float = 0.2
-    reroute_distance_m: float = 2.0
-    w_track: float = 1.0
-    w_terminal: float = 5.0
-    w_heading: float = 0.2
+    max_modes: int = _MPC.max_modes
+    consider_radius_m: float = _MPC.consider_radius_m
+    min_mode_probability: float = _MPC.min_mode_probability
+    safety_margin_m: float = _MPC.safety_margin_m
+    static_margin_m: float = _MPC.static_margin_m
+    ref_speed_mps: float = _MPC.ref_speed_mps
+    grid_cell_m: float = _MPC.grid_cell_m
+    preferred_clearance_m: float = _MPC.preferred_clearance_m
+    obstacle_spacing_m: float = _MPC.obstacle_spacing_m
+    reroute_distance_m: float = _MPC.reroute_distance_m
+    w_track: float = _MPC.w_track
+    w_terminal: float = _MPC.w_terminal
+    w_heading: float = _MPC.w_heading
     w_effort: float = 0.05
     w_collision: float = 1000.0
-    w_proximity: float = 1.0
-    proximity_length_m: float = 0.3
+    w_proximity: float = _MPC.w_proximity
+    proximity_length_m: float = _MPC.proximity_length_m
     w_obstacle: float = 1000.0
-    min_slack_weight: float = 0.02
-    safety_filter: bool = True
-    safety_probability_floor: float = 0.1
-    safety_horizon_s: float = 2.0
+    min_slack_weight: float = _MPC.min_slack_weight
+    safety_filter: bool = _MPC.safety_filter
+    safety_probability_floor: float = _MPC.safety_probability_floor
+    safety_horizon_s: float = _MPC.safety_horizon_s
     seed: int = 0
 
     def __post_init__(self) -> None:
