@@ -2,7 +2,7 @@
 
 Per episode (``reset``): the robot-radius-inflated coarse grid, one Dijkstra from the goal,
 the reference path from the start and the obstacle-boundary points
-(:mod:`testbed.control.global_path`). The NLP (:mod:`testbed.control.mpc_problem`) is
+(:mod:`testbed.control.global_path`, via :mod:`testbed.control.path_tracking`). The NLP (:mod:`testbed.control.mpc_problem`) is
 built once per shape and reused by every episode.
 
 Per step (``act``):
@@ -16,7 +16,10 @@ Per step (``act``):
    time), solve with the primary solver (FATROP), on failure with the fallback one (IPOPT);
 4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
    the agents' discs apart (``infeasible_slack_m``), brake along the previous plan: decelerate
-   at the acceleration limit with the previous plan's turn rate. Counted in ``stats``.
+   at the acceleration limit with the previous plan's turn rate. Counted in ``stats``;
+5. pass the command through the passive-safety filter (:mod:`testbed.control.safety`): if, after
+   it, the robot could not brake clear of every forecast mode above ``safety_probability_floor``,
+   an evasive manoeuvre is sent instead (``stats['safety_overrides']``; a fallback step).
 
 Solver choice (``bench_mpc``, 2-core dev box shared with other jobs, N = 16 × 0.3 s, warm
 started, 30 closed-loop solves per row): with 10 agents × 3 modes FATROP took p50 3.9 ms /

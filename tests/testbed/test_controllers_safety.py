@@ -52,3 +52,34 @@ def test_sampling_stops_for_a_static_agent_in_its_path():
 def test_sampling_passes_a_head_on_pedestrian():
     res = run_case(head_on_case("cv"), load_controller("sampling"))
     assert res.reached_goal() and res.surface_distance().min() > 0.1
+
+
+def test_safety_filter_replaces_a_command_into_a_forecast_agent_and_keeps_a_clear_one():
+    from testbed.control.base import ControlObservation, Forecast
+    from testbed.control.safety import SafetyFilter
+    from testbed.scenario.spec import RobotLimits
+
+    lim = RobotLimits()
+    tau = 0.4 * np.arange(13)
+    walker = np.stack([3.0 - 1.5 * tau, np.full(13, 0.0)], axis=1)  # 3 m ahead, coming at 1.5 m/s
+    fc = Forecast(walker[None, None], np.ones((1, 1)), np.array([0.3]), np.ones(1, bool))
+    obs = ControlObservation(0.0, np.array([0.0, 0.0, 0.0, 1.2, 0.0]), np.array([10.0, 0.0]), walker[:1], np.array([[-1.5, 0.0]]),
+                             np.array([0.3]), np.array([0]))
+    f = SafetyFilter()
+    (v, w), why = f.filter((1.2, 0.0), obs, fc, lim, 0.1)  # braking from 1.2 m/s takes 0.8 s and 0.48 m: still clear
+    assert why == "" and (v, w) == (1.2, 0.0)
+    near = Forecast((walker - [1.6, 0.0])[None, None], np.ones((1, 1)), np.array([0.3]), np.ones(1, bool))
+    obs_near = ControlObservation(0.0, obs.robot, obs.goal, near.trajectories[:, 0, 0], obs.agent_velocities, obs.agent_radius_m, obs.agent_ids)
+    (v, w), why = f.filter((1.2, 0.0), obs_near, near, lim, 0.1)  # 1.4 m ahead at 2.7 m/s closing: no brake-only escape
+    assert why and (v, w) != (1.2, 0.0)
+    rare = Forecast(near.trajectories, np.full((1, 1), 0.05), near.radius_m, near.valid)  # only the top mode is always kept
+    assert f.filter((1.2, 0.0), obs_near, rare, lim, 0.1)[1]
+
+
+def test_sampling_counts_its_failure_path_when_an_agent_stands_on_it():
+    from testbed.runs.cases import overlap_case
+
+    ctrl = load_controller("sampling")
+    run_case(overlap_case(), ctrl)
+    st = ctrl.episode_stats()
+    assert st.steps > 0 and st.infeasible_steps > 0 and st.fallback_steps >= st.infeasible_steps and st.solver_failures == 0
