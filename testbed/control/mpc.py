@@ -2,7 +2,7 @@
 
 Per episode (``reset``): the robot-radius-inflated coarse grid, one Dijkstra from the goal,
 the reference path from the start and the obstacle-boundary points
-(:mod:`testbed.control.global_path`). The NLP (:mod:`testbed.control.mpc_problem`) is
+(:mod:`testbed.control.global_path`, via :mod:`testbed.control.path_tracking`). The NLP (:mod:`testbed.control.mpc_problem`) is
 built once per shape and reused by every episode.
 
 Per step (``act``):
@@ -16,7 +16,10 @@ Per step (``act``):
    time), solve with the primary solver (FATROP), on failure with the fallback one (IPOPT);
 4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
    the agents' discs apart (``infeasible_slack_m``), brake along the previous plan: decelerate
-   at the acceleration limit with the previous plan's turn rate. Counted in ``stats``.
+   at the acceleration limit with the previous plan's turn rate. Counted in ``stats``;
+5. pass the command through the passive-safety filter (:mod:`testbed.control.safety`): if, after
+   it, the robot could not brake clear of every forecast mode above ``safety_probability_floor``,
+   an evasive manoeuvre is sent instead (``stats['safety_overrides']``; a fallback step).
 
 Solver choice (``bench_mpc``, 2-core dev box shared with other jobs, N = 16 × 0.3 s, warm
 started, 30 closed-loop solves per row): with 10 agents × 3 modes FATROP took p50 3.9 ms /
@@ -31,15 +34,15 @@ position (better conditioning far from the image origin).
 
 from __future__ import annotations
 
-import hashlib
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from testbed.control.base import ControlObservation, ControllerStats, Forecast
-from testbed.control.global_path import CostGrid, GlobalPlanner, ObstacleIndex, ReferencePath, build_cost_grid, obstacle_points
+from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
+from testbed.control.safety import SafetyFilter
 from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots
 from testbed.scenario.spec import RobotLimits
 
@@ -50,7 +53,7 @@ if TYPE_CHECKING:
 __all__ = ["MPCController", "MPCOptions"]
 
 
-class MPCController:
+class MPCController(PathTracking):
     """Model-predictive controller; see the module docstring. ``stats`` reports solve times and fallbacks."""
 
     name = "mpc"
@@ -65,8 +68,8 @@ class MPCController:
         self._problem: MPCProblem | None = None
         self.limits = RobotLimits()
         self.dt_s = 0.1
-        self.path: ReferencePath | None = None
-        self._map_cache: dict[tuple, tuple[CostGrid, ObstacleIndex]] = {}
+        self._init_path_tracking()
+        self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s, enabled=o.safety_filter)
         self._reset_state()
 
     # ---------------------------------------------------------------- episode
@@ -77,28 +80,11 @@ class MPCController:
         self.dt_s = float(scenario.dt_s)
         self.goal = np.asarray(scenario.goal, dtype=float)
         self._lbx, self._ubx = self.problem.bounds(self.limits)
-        inflate = self.limits.radius_m + o.static_margin_m
-        self.grid, self.obstacles = self._scene_maps(scene, inflate)
-        self.planner = GlobalPlanner(self.grid, self.goal, preferred_clearance_m=max(o.preferred_clearance_m, inflate))
-        self.path = self.planner.path_from(np.asarray(scenario.robot_start[:2], float))
+        self._reset_path(scenario, scene)
         self._weights = np.array([getattr(o, n) for n in WEIGHT_NAMES], dtype=float)
         self._reset_state()
         self._stats["path_found"] = self.path.found
         self._stats["path_length_m"] = self.path.length_m
-
-    def _scene_maps(self, scene: "Scene", inflate_m: float) -> tuple[CostGrid, ObstacleIndex]:
-        """The cost grid and obstacle points of a scene, cached per controller: a sweep runs many
-        episodes per scene, and these (a distance transform of the full-resolution mask) were
-        most of each reset (median reset 133 ms before this cache, measured on little_0 and quad_1)."""
-        o = self.options
-        key = (scene.scene_id, scene.walkable.shape, scene.meters_per_pixel, hashlib.sha1(scene.walkable.tobytes()).hexdigest(),
-               o.grid_cell_m, inflate_m, o.obstacle_spacing_m)
-        if key not in self._map_cache:
-            if len(self._map_cache) >= 16:
-                self._map_cache.pop(next(iter(self._map_cache)))
-            self._map_cache[key] = (build_cost_grid(scene, o.grid_cell_m, inflate_m),
-                                    ObstacleIndex(obstacle_points(scene, o.obstacle_spacing_m)))
-        return self._map_cache[key]
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
@@ -112,7 +98,7 @@ class MPCController:
         return self._problem
 
     def _reset_state(self) -> None:
-        self._s_m = 0.0
+
         self._prev: np.ndarray | None = None  # last successful solution (world frame), decision vector
         self._cold_next = False  # after a failed solve, the next one starts from a cold guess
         self._prev_time = 0.0
@@ -130,6 +116,8 @@ class MPCController:
             "infeasible": 0,
             "over_budget": 0,
             "reroutes": 0,
+            "safety_overrides": 0,
+            "fallback_steps": 0,
             "used": {"fatrop": 0, "ipopt": 0, "brake": 0},
             "build_s": self._problem.build_s if self._problem else None,
         }
@@ -152,9 +140,10 @@ class MPCController:
         return s
 
     def episode_stats(self) -> ControllerStats:
-        """Counts since the last reset (the ReportsStats protocol)."""
+        """Counts since the last reset (the ReportsStats protocol); ``fallback_steps`` counts the steps
+        whose command was not the solver's: brake fallbacks and safety-filter overrides."""
         st = self._stats
-        return ControllerStats(st["steps"], st["fallbacks"], st["failures"], st["infeasible"])
+        return ControllerStats(st["steps"], st["fallback_steps"], st["failures"], st["infeasible"])
 
     def planned_states(self) -> np.ndarray | None:
         """[N+1, 5] world-frame states of the last successful plan (the ReportsPlan protocol)."""
@@ -162,6 +151,15 @@ class MPCController:
 
     # ---------------------------------------------------------------- step
     def act(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
+        """The MPC's command, checked by the passive-safety filter (an override counts as a fallback step)."""
+        braked = self._stats["fallbacks"]
+        command = self._solve_step(observation, forecast)
+        command, override = self.safety.filter(command, observation, forecast, self.limits, self.dt_s)
+        self._stats["safety_overrides"] += bool(override)
+        self._stats["fallback_steps"] += bool(override) or self._stats["fallbacks"] > braked
+        return command
+
+    def _solve_step(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
         if self.path is None:
             raise RuntimeError("MPCController.act called before reset(scenario, scene)")
         o, prob = self.options, self.problem
@@ -222,18 +220,6 @@ class MPCController:
         return self._brake(robot, observation.time_s)
 
     # ---------------------------------------------------------------- helpers
-    def _carrots(self, xy: np.ndarray) -> np.ndarray:
-        """Arc lengths [N] of the carrots: moving along the reference path ahead of the robot's projection."""
-        o = self.options
-        s, dist = self.path.project(xy, self._s_m)
-        if dist > o.reroute_distance_m:  # far off the path: re-extract it from here (Dijkstra field is reused)
-            self.path = self.planner.path_from(xy)
-            self._stats["reroutes"] += 1
-            s, dist = 0.0, 0.0
-        self._s_m = s
-        speed = min(o.ref_speed_mps, self.limits.v_max_mps)
-        return np.minimum(s + speed * self.t_s, self.path.length_m)
-
     def _guess(self, robot: np.ndarray, time_s: float, carrot_s: np.ndarray) -> np.ndarray:
         """World-frame initial guess: the previous solution shifted in time, else the carrots (cold)."""
         prob, n, o = self.problem, self.options.horizon_steps, self.options

@@ -297,3 +297,28 @@ def encounter_count(rec: EpisodeRecord) -> float:
     from testbed.runs.encounters import encounters
 
     return float(len(encounters(rec)))
+
+
+# ---------------------------------------------------------------- contact forensics (issue 13)
+def _avoidable_count(rec: EpisodeRecord) -> float:
+    from testbed.runs.forensics import classify_contacts
+
+    if not any(c.kind == "agent" and c.at_fault for c in rec.contacts):
+        return 0.0
+    try:
+        return float(sum(f.avoidable for f in classify_contacts(rec)))
+    except FileNotFoundError:  # a record written before agents were recorded
+        return float("nan")
+
+
+@metric("avoidable_at_fault_collisions", "avoidable at-fault contacts", "{:.2f}", higher_is_better=False)
+def avoidable_at_fault_collisions(rec: EpisodeRecord) -> float:
+    """At-fault agent contacts that an evasive manoeuvre from first sight would have avoided (testbed.runs.forensics)."""
+    return _avoidable_count(rec)
+
+
+@metric("avoidable_at_fault", "avoidable at-fault", rate=True, table=True, ci=True, higher_is_better=False)
+def avoidable_at_fault(rec: EpisodeRecord) -> float:
+    """1 if any at-fault contact was avoidable by a robot within its limits (passive safety; testbed.runs.forensics)."""
+    n = _avoidable_count(rec)
+    return float(n > 0) if np.isfinite(n) else n
