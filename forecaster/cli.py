@@ -76,14 +76,27 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from forecaster.models.p2t.train import TrainConfig, default_weights, train
 
     torch.set_num_threads(args.threads)
+    if args.target == "p2t":
+        return _train_pipeline(args)
     if args.target == "p2t-generator":
         return _train_generator(args)
     kind = args.target.removeprefix("p2t-")
     grid = GridSpec(cell_px=args.cell_px, cell_m=None) if args.cell_px else GridSpec(cell_m=args.cell_m)
     cfg = TrainConfig(kind=kind, grid=grid, features=args.features, epochs=args.epochs, batch=args.batch, lr=args.lr,
-                      augment=not args.no_augment, seed=args.seed, max_train=args.max_train)
+                      augment=not args.no_augment, seed=args.seed, max_train=args.max_train,
+                      padding=args.padding, motion=args.motion)
     summary = train(cfg, args.out or default_weights(kind), args.data, resume=not args.no_resume)
     print(json.dumps({k: summary[k] for k in ("kind", "out", "best", "train_agents", "wall_s")}))
+    return 0
+
+
+def _train_pipeline(args: argparse.Namespace) -> int:
+    from forecaster.models.p2t.pipeline import DEFAULT_CONFIG, STAGES, run_pipeline
+
+    if not args.out:
+        raise ValueError("forecaster train p2t: --out DIR is required (the folder for every stage's weights)")
+    stages = tuple(args.stages or STAGES)
+    print(json.dumps(run_pipeline(args.out, args.config or DEFAULT_CONFIG, args.data, stages)))
     return 0
 
 
@@ -95,6 +108,23 @@ def _train_generator(args: argparse.Namespace) -> int:
                          max_train=args.max_train, cluster_m=args.cluster_m, init=args.init or "")
     summary = train_generator(cfg, args.out, args.data, resume=not args.no_resume)
     print(json.dumps({k: summary[k] for k in ("out", "best", "train_agents", "wall_s")}))
+    return 0
+
+
+def _cmd_ablate(args: argparse.Namespace) -> int:
+    import torch
+
+    from forecaster.data import load_samples
+    from forecaster.evaluate import format_table
+    from forecaster.models.p2t.ablate import VARIANTS, run_ablation, seeded_subset
+
+    torch.set_num_threads(args.threads)
+    samples = seeded_subset(load_samples(args.split, args.csv, args.data), args.n, args.seed)
+    results = run_ablation(samples, args.data, k=args.k, seed=args.seed, weights=args.weights,
+                           variants=tuple(args.variants or VARIANTS))
+    print(format_table(results))
+    if args.json:
+        Path(args.json).write_text(json.dumps([r.as_dict() for r in results], indent=2) + "\n")
     return 0
 
 
@@ -147,13 +177,21 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(fn=_cmd_bench)
 
     sp = sub.add_parser("train", help="train a p2t part (goal model, reward model); best epoch on val is kept")
-    sp.add_argument("target", choices=("p2t-goal", "p2t-reward", "p2t-generator"))
+    sp.add_argument("target", choices=("p2t", "p2t-goal", "p2t-reward", "p2t-generator"),
+                    help="p2t: every stage from scratch with the committed config (forecaster/models/p2t/train_p2t.json)")
+    sp.add_argument("--config", default=None, help="p2t: pipeline config (default forecaster/models/p2t/train_p2t.json)")
+    sp.add_argument("--stages", nargs="+", default=None, choices=("goal", "reward", "generator_stage12", "generator_stage3"),
+                    help="p2t: run only these stages (default: all, in order; finished ones are skipped)")
     sp.add_argument("--epochs", type=int, default=8)
     sp.add_argument("--out", default=None, help="weights file (default forecaster/weights/p2t_<goal|reward|generator>.pt)")
     sp.add_argument("--features", choices=("rgb", "seg", "both"), default="both",
                     help="scene encoder input: image, segmentation maps, or both (default, chosen on val)")
     sp.add_argument("--cell-m", type=float, default=1.5, help="metric 25x25 grid: cell side in metres (default, chosen on val)")
     sp.add_argument("--cell-px", type=float, default=None, help="pixel grid instead: cell side in pixels (P2T: 40)")
+    sp.add_argument("--padding", choices=("zeros", "replicate"), default="zeros",
+                    help="scene FCN padding (replicate: no position from the border; issue 14 reward)")
+    sp.add_argument("--motion", choices=("map", "bias"), default="map",
+                    help="motion branch: polar map, or one value per agent (issue 14 reward)")
     sp.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (P2T used 1e-4; 1e-3 was better on val here)")
     sp.add_argument("--batch", type=int, default=32)
     sp.add_argument("--seed", type=int, default=0)
@@ -170,6 +208,21 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--threads", type=int, default=1, help="torch threads")
     data_arg(sp)
     sp.set_defaults(fn=_cmd_train)
+
+    sp = sub.add_parser("ablate", help="p2t with one piece swapped per variant, on the same seeded samples: one table")
+    sp.add_argument("what", choices=("p2t",))
+    g = sp.add_mutually_exclusive_group()
+    g.add_argument("--split", choices=("train", "val", "test"), default="val")
+    g.add_argument("--csv", default=None, help="a TrajNet-format CSV instead of a split")
+    sp.add_argument("--n", type=int, default=0, help="seeded subset of N windows (0: all)")
+    sp.add_argument("--k", type=int, default=20)
+    sp.add_argument("--seed", type=int, default=0, help="subset and sampling seed")
+    sp.add_argument("--variants", nargs="+", default=None, help="a subset of the variants (default: all)")
+    sp.add_argument("--weights", default=None, help="generator checkpoint (default: the committed one)")
+    sp.add_argument("--json", default=None, help="write one row per variant (same keys as forecaster eval --json)")
+    sp.add_argument("--threads", type=int, default=1)
+    data_arg(sp)
+    sp.set_defaults(fn=_cmd_ablate)
 
     sp = sub.add_parser("show", help="figure of one agent: the seed paper's Figure 2 row")
     sp.add_argument("what", choices=("p2t",))

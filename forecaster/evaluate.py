@@ -10,7 +10,7 @@ import numpy as np
 
 from forecaster.api import Forecaster, SceneFreeForecaster, safe_predict
 from forecaster.registry import load_forecaster
-from forecaster.data.scenes import load_onroad_mask, load_scene_assets
+from forecaster.data.scenes import load_onroad_mask, scene_context
 from forecaster.data.trajnet import TrajnetSamples
 from forecaster.metrics import offroad_fraction, summarize
 
@@ -60,7 +60,7 @@ def predict_samples(forecaster: Forecaster, samples: TrajnetSamples, data: str |
     out_prob: list[np.ndarray | None] = [None] * len(samples)
     for scene in samples.scenes:
         idx = np.nonzero(samples.scene_id == scene)[0]
-        ctx = load_scene_assets(scene, data).context() if needs_scene else None
+        ctx = scene_context(scene, data) if needs_scene else None
         for s in range(0, len(idx), batch_size):
             b = idx[s:s + batch_size]
             pred = safe_predict(forecaster, hist_m[b], ctx, future=samples.future_m[b])

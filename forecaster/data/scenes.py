@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import cv2
@@ -50,6 +51,30 @@ class SceneAssets:
 
     def context(self) -> SceneContext:
         return SceneContext(self.scene_id, self.image, self.meters_per_pixel, self.walkable, self.ynet_mask)
+
+
+def scene_context(scene_id: str, data: str | Path | None = None, *, image: np.ndarray | None = None,
+                  meters_per_pixel: float = 1.0, walkable: np.ndarray | None = None) -> SceneContext:
+    """The :class:`SceneContext` a forecaster gets for a scene: the one builder for ``forecaster eval``
+    and the testbed loop (testbed/world/scene.py ``Scene.context``), so both see the same inputs.
+
+    An SDD video (``image`` given, or no ``walkable``): the video's reference image, the thresholded
+    Luna walkable mask and the Y-Net label map, loaded from the data root (``data`` or
+    ``$LOOPCAST_SDD``) and cached per (video, root); the arrays are read-only. A scene without an
+    image (the synthetic plaza): no image, no labels, the given ``walkable`` at ``meters_per_pixel``.
+    """
+    if image is None and walkable is not None:
+        return SceneContext(scene_id, None, meters_per_pixel, walkable)
+    return _sdd_context(scene_id, resolve_data_root(data))
+
+
+@lru_cache(maxsize=16)
+def _sdd_context(scene_id: str, root: Path) -> SceneContext:
+    ctx = load_scene_assets(scene_id, root).context()
+    for a in (ctx.image, ctx.walkable, ctx.semantic):
+        if a is not None:
+            a.setflags(write=False)  # cached and shared between callers
+    return ctx
 
 
 def scene_dir(scene_id: str, data: str | Path | None = None) -> Path:

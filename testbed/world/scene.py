@@ -72,8 +72,10 @@ class Scene:
         return out
 
     def context(self) -> SceneContext:
-        """What a forecaster may see of this scene."""
-        return SceneContext(self.scene_id, self.image, self.meters_per_pixel, self.walkable)
+        """What a forecaster may see of this scene: the same context as ``forecaster eval`` (one builder)."""
+        from forecaster.data.scenes import scene_context
+
+        return scene_context(self.scene_id, image=self.image, meters_per_pixel=self.meters_per_pixel, walkable=self.walkable)
 
 
 def _freeze(a: np.ndarray) -> np.ndarray:

@@ -42,11 +42,16 @@ from forecaster.constants import HORIZON_STEPS
 from forecaster.models.p2t.dataset import SceneRasters, scene_rasters
 from forecaster.models.p2t.encoders import YNET_LABELS
 from forecaster.models.p2t.generator import MAX_WAYPOINTS, TrajectoryGenerator, waypoints_from_paths
-from forecaster.models.p2t.goal import sample_goals
+from forecaster.models.p2t.goal import cv_heatmap, sample_goals
 from forecaster.models.p2t.mdp import END, N_ACTIONS, soft_value_iteration
 from forecaster.models.p2t.plans import PlannerModels
 
-LENGTH_GROUPS = (1, 4, 8, 16, MAX_WAYPOINTS)  # roll-outs are decoded in groups of paths up to these lengths
+LENGTH_GROUPS = (1, 4, 8, 16, MAX_WAYPOINTS)
+# ablations (forecaster ablate p2t): the uniform reward fitted on val (MODEL_CARD: best of 12 values for the
+# expert-path likelihood) and the CV goal heatmap's width fitted on val for best-of-20 (0.9 cells)
+CONSTANT_REWARD = -3.5
+CV_GOAL_SIGMA_CELLS = 0.9
+ABLATIONS = ("none", "constant_reward", "cv_goals", "no_plans")  # roll-outs are decoded in groups of paths up to these lengths
 
 
 class RasterCache:
@@ -98,9 +103,12 @@ class FastPlanner:
     def _fcn(self, fcn, x: torch.Tensor) -> torch.Tensor:
         return fcn(x.contiguous(memory_format=torch.channels_last))[:, 0]
 
-    def features(self, crops: torch.Tensor, hist: torch.Tensor, uniform: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def features(self, crops: torch.Tensor, hist: torch.Tensor, uniform: bool,
+                 ablation: str = "none") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(cell features [B, F, s, s], goal log-probabilities [B, s*s], reward [B, s, s]); ``uniform``:
-        all crops are the same (no scene), so the scene branches run on the first only."""
+        all crops are the same (no scene), so the scene branches run on the first only. ``ablation``
+        (``forecaster ablate p2t``): ``constant_reward`` replaces the learned reward by CONSTANT_REWARD
+        (planning and the generator's reward feature), ``cv_goals`` the goal heatmap by the CV one."""
         b = len(crops)
         x = scene_input_both(crops[:1] if uniform else crops)
         sg, sr = self._fcn(self.goal_fcn, x), self._fcn(self.reward_fcn, x)
@@ -108,23 +116,32 @@ class FastPlanner:
         if uniform:
             sg, sr, pooled = sg.expand(b, -1, -1), sr.expand(b, -1, -1), pooled.expand(b, -1, -1, -1)
         logp = torch.log_softmax((sg + self.goal.motion(hist)).flatten(1), dim=1)
-        reward = F.logsigmoid(sr + self.reward.motion(hist))
+        reward = self.reward.combine(sr, hist)
+        if ablation == "constant_reward":
+            reward = torch.full_like(reward, CONSTANT_REWARD)
+        elif ablation == "cv_goals":
+            logp = torch.from_numpy(cv_heatmap(hist.numpy().astype(float), self.grid, CV_GOAL_SIGMA_CELLS)).float()
         size = self.grid.size
         lp = (logp.view(b, 1, size, size) + np.log(size * size)) / 5.0
         return torch.cat((pooled, reward[:, None].float(), lp.float()), 1), logp, reward
 
     def plan(self, crops: torch.Tensor, hist: torch.Tensor, uniform: bool, goals: int, per_goal: int,
-             gen: torch.Generator, vi_tol: float | None, max_len: int = MAX_WAYPOINTS) -> tuple[torch.Tensor, torch.Tensor]:
-        """(cell features [B, F, s, s], paths [B, goals * per_goal, max_len]); same random draws as legacy."""
+             gen: torch.Generator, vi_tol: float | None, max_len: int = MAX_WAYPOINTS,
+             ablation: str = "none") -> tuple[torch.Tensor, torch.Tensor]:
+        """(cell features [B, F, s, s], paths [B, goals * per_goal, max_len]); same random draws as legacy.
+        ``ablation``: see :meth:`features`; ``no_plans`` replaces every path by the start cell alone."""
         b, size = len(crops), self.grid.size
         cells = size * size
-        feats, logp, reward = self.features(crops, hist, uniform)
+        feats, logp, reward = self.features(crops, hist, uniform, ablation)
         g = sample_goals(logp, goals, gen)
         pair = (torch.arange(b)[:, None] * cells + g).reshape(-1)
         uniq, inv = torch.unique(pair, return_inverse=True)
         pol = soft_value_iteration(reward[uniq // cells], uniq % cells, tol=vi_tol)
         table = pol.log_pi.exp().flatten(2).transpose(1, 2).reshape(-1, N_ACTIONS)  # [U * cells, 5]
         paths = rollout_table(table, inv, cells, size, self.grid.centre_index, per_goal, max_len, gen)
+        if ablation == "no_plans":
+            paths = torch.full_like(paths, -1)
+            paths[..., 0] = self.grid.centre_index
         return feats, paths.view(b, goals * per_goal, max_len)
 
 
@@ -135,7 +152,7 @@ def _both_input_fcn(model) -> torch.nn.Sequential:
     if model.features == "seg":
         old = net[0]
         conv = torch.nn.Conv2d(old.in_channels + 3, old.out_channels, old.kernel_size, old.stride, old.padding,
-                               old.dilation)
+                               old.dilation, padding_mode=old.padding_mode)
         with torch.no_grad():
             conv.weight.zero_()
             conv.weight[:, 3:] = old.weight

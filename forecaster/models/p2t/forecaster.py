@@ -30,7 +30,7 @@ from forecaster.models.baselines import ConstantVelocityNoise, fit_velocity
 from forecaster.models.p2t.dataset import (
     CHANNELS, MAX_PATH, NEUTRAL_METERS_PER_PIXEL, GridData, agent_frames, extract_crops, neutral_grid_data,
 )
-from forecaster.models.p2t.fast import FastDecoder, FastPlanner, RasterCache, decode_plans
+from forecaster.models.p2t.fast import ABLATIONS, FastDecoder, FastPlanner, RasterCache, decode_plans
 from forecaster.models.p2t.generator import GeneratorConfig, TrajectoryGenerator, waypoints_from_paths
 from forecaster.models.p2t.grid import local_to_world, rotation, world_to_local
 from forecaster.models.p2t.kmeans import kmeans
@@ -67,16 +67,22 @@ class P2TForecaster:
     threads during ``predict``, restored afterwards; process-global, see :func:`torch_threads`;
     None leaves torch alone), vi_tol (early stop of soft value iteration, see
     :func:`~forecaster.models.p2t.mdp.soft_value_iteration`), legacy (run the frozen pre-issue-15
-    implementation, :mod:`forecaster.models.p2t.legacy`, for benchmarks and tests)."""
+    implementation, :mod:`forecaster.models.p2t.legacy`, for benchmarks and tests), ablation and
+    neutral_scene (``forecaster ablate p2t``: see :meth:`~forecaster.models.p2t.fast.FastPlanner.plan`;
+    neutral_scene ignores the scene context and uses the neutral crop)."""
 
     name = "p2t"
     needs_scene = True
 
     def __init__(self, k: int = 20, seed: int = 0, rollouts: int = 200, goals: int = 20, kmeans_iters: int = 5,
                  noise_scale: float = 1.0, weights: str | Path | None = None, chunk: int = 64,
-                 num_threads: int | None = 1, vi_tol: float | None = VI_TOL, legacy: bool = False):
+                 num_threads: int | None = 1, vi_tol: float | None = VI_TOL, legacy: bool = False,
+                 ablation: str = "none", neutral_scene: bool = False):
         if k < 1 or rollouts < k or goals < 1:
             raise ValueError(f"p2t: need k >= 1, rollouts >= k and goals >= 1 (got k={k}, rollouts={rollouts}, goals={goals})")
+        if ablation not in ABLATIONS or (legacy and (ablation != "none" or neutral_scene)):
+            raise ValueError(f"p2t: ablation must be one of {ABLATIONS} (not with legacy=True), got {ablation!r}")
+        self.ablation, self.neutral_scene = ablation, neutral_scene
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"p2t: num_threads must be >= 1 or None, got {num_threads}")
         self.k, self.seed, self.rollouts, self.goals = k, seed, rollouts, min(goals, rollouts)
@@ -91,7 +97,9 @@ class P2TForecaster:
         self._rasters = RasterCache()
         # what determines the output besides the weights (testbed result caching hashes it)
         self.params = {"k": k, "seed": seed, "rollouts": rollouts, "goals": self.goals, "kmeans_iters": kmeans_iters,
-                       "noise_scale": noise_scale, "vi_tol": vi_tol, **({"legacy": True} if legacy else {})}
+                       "noise_scale": noise_scale, "vi_tol": vi_tol, **({"legacy": True} if legacy else {}),
+                       **({"ablation": ablation} if ablation != "none" else {}),
+                       **({"neutral_scene": True} if neutral_scene else {})}
 
     def checkpoint_id(self) -> str:
         """Digest of the generator checkpoint (it embeds the goal/reward planner snapshot), the inference
@@ -127,7 +135,8 @@ class P2TForecaster:
         for s in range(0, len(gd), self.chunk):
             e = min(s + self.chunk, len(gd))
             crops, hist = torch.from_numpy(gd.crops[s:e]), torch.from_numpy(gd.hist[s:e])
-            feats, paths = self._fast_planner.plan(crops, hist, uniform, self.goals, per_goal, gen, self.vi_tol)
+            feats, paths = self._fast_planner.plan(crops, hist, uniform, self.goals, per_goal, gen, self.vi_tol,
+                                                   ablation=self.ablation)
             paths = paths[:, :m]
             z = torch.randn((len(crops) * m, self.generator.cfg.noise), generator=gen) * self.noise_scale
             out.append(decode_plans(self._decoder, gd.hist[s:e], cv_cells[s:e], feats, paths, self.grid.size, z))
@@ -142,7 +151,7 @@ class P2TForecaster:
                 from forecaster.models.p2t.legacy import legacy_predict
 
                 return legacy_predict(self, h, scene)
-            return self._predict(h, scene)
+            return self._predict(h, None if self.neutral_scene else scene)
 
     def _predict(self, h: np.ndarray, scene: SceneContext | None) -> Prediction:
         n = len(h)

@@ -94,19 +94,36 @@ def heading_from_history(history: np.ndarray, min_disp: float = 2.0) -> np.ndarr
     return np.where(ok, np.arctan2(use[:, 1], use[:, 0]), 0.0)
 
 
+BACKFILL_FIT_POINTS = 4  # observed points the back-extrapolation velocity is fitted on
+
+
 def fill_history(history: np.ndarray) -> np.ndarray:
-    """Replace leading NaN rows by the first observed point (agents seen for fewer than T steps)."""
+    """Fill missing history rows of agents seen for fewer than T steps.
+
+    Leading NaN rows are back-extrapolated at the velocity fitted (least squares) on the first
+    ``BACKFILL_FIT_POINTS`` observed points, so a walker seen for 2 steps looks like a walker, not
+    like one who stood still and just started (issue 14; holding the first point made ``p2t``
+    predict newly seen agents slow or stopping). One observed point: held. Interior gaps: hold
+    the last observed point. No observed point: zeros.
+    """
     h = np.array(history, dtype=float, copy=True)
     valid = np.isfinite(h).all(axis=-1)
-    first = np.argmax(valid, axis=1)
+    t_all = np.arange(h.shape[1], dtype=float)
     for i in np.nonzero(~valid.all(axis=1))[0]:
         if not valid[i].any():
             h[i] = 0.0
             continue
-        h[i, ~valid[i]] = np.nan
-        # forward fill from the first valid point, then hold interior gaps
-        last = h[i, first[i]].copy()
-        for k in range(h.shape[1]):
+        obs = np.nonzero(valid[i])[0]
+        first = obs[0]
+        fit = obs[:BACKFILL_FIT_POINTS]
+        if len(fit) >= 2:
+            t = t_all[fit] - t_all[fit].mean()
+            v = (t[:, None] * (h[i, fit] - h[i, fit].mean(0))).sum(0) / (t ** 2).sum()
+        else:
+            v = np.zeros(h.shape[-1])
+        h[i, :first] = h[i, first] + (t_all[:first] - first)[:, None] * v
+        last = h[i, first].copy()
+        for k in range(first, h.shape[1]):  # hold interior gaps
             if valid[i, k]:
                 last = h[i, k]
             else:

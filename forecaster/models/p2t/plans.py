@@ -16,13 +16,12 @@ from pathlib import Path
 
 import torch
 
-from forecaster.checkpoint import load_checked
 from forecaster.models.p2t.dataset import GridData
 from forecaster.models.p2t.generator import MAX_WAYPOINTS, cell_feature_maps
 from forecaster.models.p2t.goal import sample_goals
 from forecaster.models.p2t.grid import GridSpec
 from forecaster.models.p2t.mdp import Policy, rollout, soft_value_iteration
-from forecaster.models.p2t.train import build_model, default_weights
+from forecaster.models.p2t.train import default_weights, model_from_checkpoint
 
 
 def file_sha1(path: str | Path) -> str:
@@ -30,10 +29,7 @@ def file_sha1(path: str | Path) -> str:
 
 
 def _model_from_ckpt(ck: dict, where: str):
-    cfg = ck["config"]
-    model = build_model(ck["kind"], GridSpec(**cfg["grid"]), cfg["features"], cfg["width"], cfg["hidden"])
-    load_checked(model, ck["state_dict"], where)
-    return model.eval()
+    return model_from_checkpoint(ck, where)
 
 
 @dataclass

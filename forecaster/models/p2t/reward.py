@@ -19,8 +19,11 @@ class RewardModel(SceneMotionModel):
     """Path-state rewards [B, size, size] (<= 0) from crops and histories."""
 
     def forward(self, crops: torch.Tensor, hist: torch.Tensor) -> torch.Tensor:
-        s, m = self.branches(crops, hist)
-        return F.logsigmoid(s + m)
+        return self.combine(self.scene(crops)[:, 0], hist)
+
+    def combine(self, scene_map: torch.Tensor, hist: torch.Tensor) -> torch.Tensor:
+        """The path reward from the scene branch's map [B, size, size] and the histories (the one formula)."""
+        return F.logsigmoid(scene_map + self.motion(hist))
 
 
 def irl_loss(reward: torch.Tensor, paths: torch.Tensor, goal: torch.Tensor, start: int) -> tuple[torch.Tensor, dict]:

@@ -38,7 +38,8 @@ def default_weights(kind: str) -> Path:
 class TrainConfig:
     """Attributes: kind (goal | reward), grid, features (rgb | seg | both), epochs, batch, lr,
     clip (gradient norm), augment (random row flips), seed, width/hidden (network sizes),
-    max_train (cap on training agents, for smoke runs; 0 = all)."""
+    max_train (cap on training agents, for smoke runs; 0 = all), padding (scene FCN padding) and
+    motion (``map`` | ``bias``), see :class:`~forecaster.models.p2t.encoders.SceneMotionModel`."""
 
     kind: str = "goal"
     grid: GridSpec = field(default_factory=GridSpec)
@@ -52,6 +53,8 @@ class TrainConfig:
     width: int = 32
     hidden: int = 64
     max_train: int = 0
+    padding: str = "zeros"
+    motion: str = "map"
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -59,21 +62,27 @@ class TrainConfig:
         return d
 
 
-def build_model(kind: str, grid: GridSpec, features: str, width: int = 32, hidden: int = 64):
+def build_model(kind: str, grid: GridSpec, features: str, width: int = 32, hidden: int = 64,
+                padding: str = "zeros", motion: str = "map"):
     if kind not in KINDS:
         raise ValueError(f"unknown p2t model kind {kind!r}; expected one of {KINDS}")
     cls = GoalModel if kind == "goal" else RewardModel
-    return cls(grid, features, width, hidden)
+    return cls(grid, features, width, hidden, padding, motion)
+
+
+def model_from_checkpoint(ck: dict, where: str):
+    """A goal/reward model in eval mode from a checkpoint dict (``kind``, ``config``, ``state_dict``)."""
+    cfg = ck["config"]
+    model = build_model(ck["kind"], GridSpec(**cfg["grid"]), cfg["features"], cfg["width"], cfg["hidden"],
+                        cfg.get("padding", "zeros"), cfg.get("motion", "map"))
+    load_checked(model, ck["state_dict"], where)  # a mismatch names the tensor
+    return model.eval()
 
 
 def load_model(path: str | Path):
     """(model in eval mode, checkpoint dict) from a weights file written by :func:`train`."""
     ck = torch.load(path, map_location="cpu", weights_only=False)
-    cfg = ck["config"]
-    model = build_model(ck["kind"], GridSpec(**cfg["grid"]), cfg["features"], cfg["width"], cfg["hidden"])
-    load_checked(model, ck["state_dict"], path)  # a mismatch names the tensor
-    model.eval()
-    return model, ck
+    return model_from_checkpoint(ck, str(path)), ck
 
 
 def to_tensors(gd: GridData, idx: np.ndarray) -> dict[str, torch.Tensor]:
@@ -156,7 +165,7 @@ def train(cfg: TrainConfig, out: str | Path, data=None, resume: bool = True, log
     idx_train = np.arange(len(train_gd)) if cfg.kind == "goal" else reward_subset(train_gd)
     if cfg.max_train:
         idx_train = rng.permutation(idx_train)[:cfg.max_train]
-    model = build_model(cfg.kind, cfg.grid, cfg.features, cfg.width, cfg.hidden)
+    model = build_model(cfg.kind, cfg.grid, cfg.features, cfg.width, cfg.hidden, cfg.padding, cfg.motion)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     ckpt_path = cache_dir() / "ckpt" / f"{out.stem}.ckpt"
     ckpt_path.parent.mkdir(parents=True, exist_ok=True)
@@ -203,9 +212,9 @@ def train(cfg: TrainConfig, out: str | Path, data=None, resume: bool = True, log
                     "epoch": epoch + 1, "history": history, "best": best}, ckpt_path)
     summary = {"kind": cfg.kind, "out": str(out), "best": best, "history": history,
                "train_agents": int(len(idx_train)), "wall_s": time.perf_counter() - t_start}
-    if out.is_file():  # refresh the history stored with the best weights
+    if out.is_file():  # refresh the history (and the config: --epochs may have grown) stored with the best weights
         ck = torch.load(out, map_location="cpu", weights_only=False)
-        ck["history"] = history
+        ck["history"], ck["train_config"] = history, cfg.as_dict()
         torch.save(ck, out)
     return summary
 

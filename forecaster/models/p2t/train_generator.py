@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from forecaster.models.p2t.dataset import GridData, cache_dir, load_grid_data
 from forecaster.models.p2t.generator import MAX_WAYPOINTS, GeneratorConfig, TrajectoryGenerator, cv_velocity_cells, waypoints_from_paths
+from forecaster.models.p2t.grid import fill_history
 from forecaster.models.p2t.kmeans import kmeans
 from forecaster.models.p2t.plans import PlannerModels
 from forecaster.models.p2t.train import WEIGHTS_DIR
@@ -120,7 +121,7 @@ def make_batch(sd: SplitData, idx: np.ndarray, size: int, rng: np.random.Generat
         short = np.nonzero(rng.random(len(idx)) < cfg.short_hist)[0]
         for i, n in zip(short, rng.integers(1, 7, len(short))):
             nan_hist[i, :n] = np.nan
-            hist[i, :n] = hist[i, n]
+            hist[i] = fill_history(nan_hist[i:i + 1])[0]  # as at inference
     flip = torch.zeros(len(idx), dtype=torch.bool)
     if rng is not None and cfg.augment:
         flip = torch.from_numpy(rng.random(len(idx)) < 0.5)
@@ -287,9 +288,9 @@ def train_generator(cfg: GenTrainConfig, out: str | Path | None = None, data=Non
         torch.save({"train_config": cfg.as_dict(), "planner_source": planner.source, "pre_epochs": cfg.pre_epochs,
                     "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
                     "history": history, "best": best}, ckpt_path)
-    if out.is_file():
+    if out.is_file():  # the full history and the config this run ended with (--ft-epochs may have grown)
         ck = torch.load(out, map_location="cpu", weights_only=False)
-        ck["history"] = history
+        ck["history"], ck["train_config"] = history, cfg.as_dict()
         torch.save(ck, out)
     return {"out": str(out), "best": best, "train_agents": int(len(idx_train)), "wall_s": time.perf_counter() - t_start,
             "history": history}
@@ -301,5 +302,17 @@ def save_generator(out: Path, cfg: GenTrainConfig, model: TrajectoryGenerator, p
     tmp = out.with_suffix(".tmp")
     torch.save({"kind": "generator", "config": model.cfg.as_dict(), "state_dict": model.state_dict(),
                 "grid": planner.grid.as_dict(), "planner": planner.snapshot(), "train_config": cfg.as_dict(),
-                "best": best, "history": history, "wall_s_at_save": wall_s}, tmp)
+                "best": best, "history": history, "wall_s_at_save": wall_s, "init_chain": init_chain(cfg.init)}, tmp)
     tmp.replace(out)
+
+
+def init_chain(init: str) -> list[dict]:
+    """The earlier stages a generator was started from (``--init``), oldest first: each with its
+    file, SHA-1, exact training config, full history and best epoch, so one checkpoint tells its whole training."""
+    if not init:
+        return []
+    ck = torch.load(init, map_location="cpu", weights_only=False)
+    from forecaster.models.p2t.plans import file_sha1
+
+    return [*ck.get("init_chain", []), {"file": Path(init).name, "sha1": file_sha1(init), "train_config": ck.get("train_config"),
+                                        "history": ck.get("history"), "best": ck.get("best")}]
