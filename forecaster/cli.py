@@ -84,7 +84,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     grid = GridSpec(cell_px=args.cell_px, cell_m=None) if args.cell_px else GridSpec(cell_m=args.cell_m)
     cfg = TrainConfig(kind=kind, grid=grid, features=args.features, epochs=args.epochs, batch=args.batch, lr=args.lr,
                       augment=not args.no_augment, seed=args.seed, max_train=args.max_train,
-                      padding=args.padding, motion=args.motion)
+                      padding=args.padding, motion=args.motion, prior_weight=args.prior_weight,
+                      prior_reward=args.prior_reward, scene_init=args.scene_init or "")
     summary = train(cfg, args.out or default_weights(kind), args.data, resume=not args.no_resume)
     print(json.dumps({k: summary[k] for k in ("kind", "out", "best", "train_agents", "wall_s")}))
     return 0
@@ -192,6 +193,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="scene FCN padding (replicate: no position from the border; issue 14 reward)")
     sp.add_argument("--motion", choices=("map", "bias"), default="map",
                     help="motion branch: polar map, or one value per agent (issue 14 reward)")
+    sp.add_argument("--prior-weight", type=float, default=0.0,
+                    help="p2t-reward: weight of the L2 pull of every cell's reward towards --prior-reward (issue 14)")
+    sp.add_argument("--prior-reward", type=float, default=-4.0)
+    sp.add_argument("--scene-init", default=None,
+                    help="p2t-reward: start the scene FCN from this goal checkpoint's (same --features; issue 14)")
     sp.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (P2T used 1e-4; 1e-3 was better on val here)")
     sp.add_argument("--batch", type=int, default=32)
     sp.add_argument("--seed", type=int, default=0)

@@ -42,14 +42,13 @@ def load_pipeline_config(path: str | Path = DEFAULT_CONFIG) -> dict:
 
 
 def stage_config(name: str, entry: dict, out_dir: Path) -> TrainConfig | GenTrainConfig:
-    """The dataclass config of one stage from its JSON entry (``file`` removed, ``init`` resolved in ``out_dir``)."""
+    """The dataclass config of one stage from its JSON entry (``file`` removed). ``init`` / ``scene_init``
+    stay as written (a file name): the trainers resolve them next to their output (:func:`beside`)."""
     d = {k: v for k, v in entry.items() if k != "file"}
     if name in ("goal", "reward"):
         grid = d.pop("grid", {})
         return TrainConfig(kind=name, grid=GridSpec(**grid), **d)
     model = GeneratorConfig(**d.pop("model", {}))
-    if d.get("init"):
-        d["init"] = str(out_dir / d["init"])
     return GenTrainConfig(model=model, **d)
 
 

@@ -39,7 +39,10 @@ class TrainConfig:
     """Attributes: kind (goal | reward), grid, features (rgb | seg | both), epochs, batch, lr,
     clip (gradient norm), augment (random row flips), seed, width/hidden (network sizes),
     max_train (cap on training agents, for smoke runs; 0 = all), padding (scene FCN padding) and
-    motion (``map`` | ``bias``), see :class:`~forecaster.models.p2t.encoders.SceneMotionModel`."""
+    motion (``map`` | ``bias``), prior_weight / prior_reward (reward only: L2 pull of every cell's
+    reward towards prior_reward, see :func:`~forecaster.models.p2t.reward.irl_loss`), scene_init
+    (reward only: a goal-model checkpoint whose scene FCN initialises this one, see
+    :func:`init_scene_from_goal`), see :class:`~forecaster.models.p2t.encoders.SceneMotionModel`."""
 
     kind: str = "goal"
     grid: GridSpec = field(default_factory=GridSpec)
@@ -55,11 +58,22 @@ class TrainConfig:
     max_train: int = 0
     padding: str = "zeros"
     motion: str = "map"
+    prior_weight: float = 0.0
+    prior_reward: float = -4.0
+    scene_init: str = ""
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
         d["grid"] = self.grid.as_dict()
         return d
+
+
+def beside(out: str | Path, path: str) -> Path:
+    """``path`` as given, or next to ``out`` when it is a relative name found there (pipeline configs
+    name earlier stages by file name, so the recorded config does not depend on the output folder)."""
+    p = Path(path)
+    near = Path(out).parent / p
+    return near if not p.is_absolute() and near.is_file() else p
 
 
 def build_model(kind: str, grid: GridSpec, features: str, width: int = 32, hidden: int = 64,
@@ -112,12 +126,38 @@ def flip_rows(batch: dict[str, torch.Tensor], mask: torch.Tensor, size: int) -> 
     return out
 
 
-def step_loss(model, kind: str, batch: dict[str, torch.Tensor], grid: GridSpec) -> tuple[torch.Tensor, dict]:
+def step_loss(model, kind: str, batch: dict[str, torch.Tensor], grid: GridSpec,
+              prior: tuple[float, float] = (0.0, -4.0)) -> tuple[torch.Tensor, dict]:
     if kind == "goal":
         nll = goal_nll(model(batch["crops"], batch["hist"]), batch["goal"])
         return nll.mean(), {"nll": float(nll.detach().mean())}
     reward = model(batch["crops"], batch["hist"])
-    return irl_loss(reward, batch["paths"], path_goals(batch["paths"]), grid.centre_index)
+    return irl_loss(reward, batch["paths"], path_goals(batch["paths"]), grid.centre_index, *prior)
+
+
+@torch.no_grad()
+def init_scene_from_goal(model, goal_path: str | Path, gd: GridData, idx: np.ndarray, mean: float = -3.5) -> None:
+    """Start the reward's scene FCN from the goal model's (issue 14).
+
+    Why: the goal model's scene map follows the walkways (it is trained on where agents end up, a
+    strong signal), while the IRL gradient on the scene is weak: with 12-step futures on 1.5 m
+    cells, under a uniform reward only ~7% of the expected visitation falls on non-walkable cells
+    (val), where the expert goes 15% less often. Trained from scratch the scene branch learned a
+    smooth large-scale map; started from the goal FCN, the IRL fine-tunes walkway-shaped features.
+    The last 1 x 1 layer is rescaled so that on ``idx`` the scene map has mean ``mean`` (near the
+    best uniform reward) and unit spatial standard deviation.
+    """
+    ck = torch.load(goal_path, map_location="cpu", weights_only=False)
+    if ck.get("kind") != "goal" or ck["config"]["features"] != model.features:
+        raise ValueError(f"{goal_path}: scene_init needs a goal checkpoint with features {model.features!r}, "
+                         f"got kind={ck.get('kind')!r} features={ck['config'].get('features')!r}")
+    state = {k.removeprefix("scene."): v for k, v in ck["state_dict"].items() if k.startswith("scene.")}
+    model.scene.load_state_dict(state)
+    s = model.scene(torch.from_numpy(gd.crops[idx]))[:, 0]
+    std = float(s.std((1, 2)).mean().clamp(min=1e-3))
+    last = model.scene.net[-1]
+    last.weight /= std
+    last.bias.copy_((last.bias - s.mean()) / std + mean)
 
 
 def reward_subset(gd: GridData) -> np.ndarray:
@@ -166,6 +206,8 @@ def train(cfg: TrainConfig, out: str | Path, data=None, resume: bool = True, log
     if cfg.max_train:
         idx_train = rng.permutation(idx_train)[:cfg.max_train]
     model = build_model(cfg.kind, cfg.grid, cfg.features, cfg.width, cfg.hidden, cfg.padding, cfg.motion)
+    if cfg.scene_init:
+        init_scene_from_goal(model, beside(out, cfg.scene_init), train_gd, idx_train[:256])
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     ckpt_path = cache_dir() / "ckpt" / f"{out.stem}.ckpt"
     ckpt_path.parent.mkdir(parents=True, exist_ok=True)
@@ -193,7 +235,7 @@ def train(cfg: TrainConfig, out: str | Path, data=None, resume: bool = True, log
             b = to_tensors(train_gd, perm[s:s + cfg.batch])
             if cfg.augment:
                 b = flip_rows(b, torch.from_numpy(rng.random(len(b["goal"])) < 0.5), cfg.grid.size)
-            loss, info = step_loss(model, cfg.kind, b, cfg.grid)
+            loss, info = step_loss(model, cfg.kind, b, cfg.grid, (cfg.prior_weight, cfg.prior_reward))
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)

@@ -31,7 +31,7 @@ from forecaster.models.p2t.generator import MAX_WAYPOINTS, GeneratorConfig, Traj
 from forecaster.models.p2t.grid import fill_history
 from forecaster.models.p2t.kmeans import kmeans
 from forecaster.models.p2t.plans import PlannerModels
-from forecaster.models.p2t.train import WEIGHTS_DIR
+from forecaster.models.p2t.train import WEIGHTS_DIR, beside
 
 PLAN_GOALS = 20
 
@@ -230,7 +230,7 @@ def train_generator(cfg: GenTrainConfig, out: str | Path | None = None, data=Non
         else:
             print(f"p2t-generator: ignoring {ckpt_path} (different training config or planner)", file=log)
     if cfg.init and start == 0:
-        ck = torch.load(cfg.init, map_location="cpu", weights_only=False)
+        ck = torch.load(beside(out, cfg.init), map_location="cpu", weights_only=False)
         model.load_state_dict(ck["state_dict"])
         start = cfg.pre_epochs
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr_ft)
@@ -302,7 +302,8 @@ def save_generator(out: Path, cfg: GenTrainConfig, model: TrajectoryGenerator, p
     tmp = out.with_suffix(".tmp")
     torch.save({"kind": "generator", "config": model.cfg.as_dict(), "state_dict": model.state_dict(),
                 "grid": planner.grid.as_dict(), "planner": planner.snapshot(), "train_config": cfg.as_dict(),
-                "best": best, "history": history, "wall_s_at_save": wall_s, "init_chain": init_chain(cfg.init)}, tmp)
+                "best": best, "history": history, "wall_s_at_save": wall_s,
+                "init_chain": init_chain(str(beside(out, cfg.init)) if cfg.init else "")}, tmp)
     tmp.replace(out)
 
 
