@@ -117,10 +117,13 @@ def _cmd_ablate(args: argparse.Namespace) -> int:
 
     from forecaster.data import load_samples
     from forecaster.evaluate import format_table
-    from forecaster.models.p2t.ablate import VARIANTS, run_ablation, seeded_subset
+    from forecaster.models.p2t.ablate import VARIANTS, run_ablation, seeded_subset, unseen_scenes
 
     torch.set_num_threads(args.threads)
-    samples = seeded_subset(load_samples(args.split, args.csv, args.data), args.n, args.seed)
+    samples = load_samples(args.split, args.csv, args.data)
+    if args.unseen_scenes:
+        samples = unseen_scenes(samples, args.data)
+    samples = seeded_subset(samples, args.n, args.seed)
     results = run_ablation(samples, args.data, k=args.k, seed=args.seed, weights=args.weights,
                            variants=tuple(args.variants or VARIANTS))
     print(format_table(results))
@@ -221,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--split", choices=("train", "val", "test"), default="val")
     g.add_argument("--csv", default=None, help="a TrajNet-format CSV instead of a split")
     sp.add_argument("--n", type=int, default=0, help="seeded subset of N windows (0: all)")
+    sp.add_argument("--unseen-scenes", action="store_true",
+                    help="only windows of scenes with no video in the training data (train + val)")
     sp.add_argument("--k", type=int, default=20)
     sp.add_argument("--seed", type=int, default=0, help="subset and sampling seed")
     sp.add_argument("--variants", nargs="+", default=None, help="a subset of the variants (default: all)")

@@ -108,3 +108,35 @@ def test_loop_and_eval_scene_context_are_equal(sdd_root):
             assert np.array_equal(getattr(c, name), getattr(ref, name)), name
     syn = load_scene("synthetic").context()
     assert syn.image is None and syn.semantic is None and syn.walkable.all()
+
+
+def test_committed_checkpoints_embed_the_pipeline_config_and_full_history():
+    from forecaster.models.p2t.pipeline import load_pipeline_config, stage_config
+    from forecaster.models.p2t.train import WEIGHTS_DIR
+
+    cfg = load_pipeline_config()
+    for stage in ("goal", "reward", "generator_stage12", "generator_stage3"):
+        path = WEIGHTS_DIR / cfg[stage]["file"]
+        assert path.stat().st_size < 20e6, path
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        sc = stage_config(stage, cfg[stage], WEIGHTS_DIR)
+        assert ck["train_config"] == sc.as_dict(), stage
+        epochs = getattr(sc, "epochs", None) or (sc.ft_epochs if sc.init else sc.pre_epochs + sc.ft_epochs)
+        assert len(ck["history"]) == epochs, stage
+    gen = torch.load(WEIGHTS_DIR / "p2t_generator.pt", map_location="cpu", weights_only=False)
+    assert [c["file"] for c in gen["init_chain"]] == ["p2t_generator_stage12.pt"] and len(gen["init_chain"][0]["history"]) == 8
+
+
+def test_ablate_cli_json_rows(sdd_root, tmp_path, capsys):
+    import json
+
+    from forecaster.cli import main
+
+    out = tmp_path / "abl.json"
+    assert main(["ablate", "p2t", "--split", "val", "--n", "12", "--variants", "p2t", "const-reward",
+                 "--data", str(sdd_root), "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["model"] for r in rows] == ["p2t", "const-reward", "cv-noise"]
+    assert main(["eval", "--model", "cv", "--split", "val", "--data", str(sdd_root), "--json", str(tmp_path / "e.json")]) == 0
+    keys = set(json.loads((tmp_path / "e.json").read_text())[0])
+    assert all(set(r) == keys and r["samples"] == 12 for r in rows)

@@ -41,6 +41,18 @@ def seeded_subset(samples: TrajnetSamples, n: int, seed: int = 0) -> TrajnetSamp
     return samples.select(mask)
 
 
+def unseen_scenes(samples: TrajnetSamples, data: str | Path | None = None) -> TrajnetSamples:
+    """The windows whose scene (``little`` in ``little_3``) has no video in the training data
+    (``train-full``, i.e. train + val): the held-out comparison that matters for new places."""
+    from forecaster.data import load_split
+
+    seen = {s.rsplit("_", 1)[0] for s in load_split("train-full", data).scenes}
+    keep = np.array([s.rsplit("_", 1)[0] not in seen for s in samples.scene_id])
+    if not keep.any():
+        raise ValueError(f"{samples.source}: every scene also occurs in the training data ({sorted(seen)})")
+    return samples.select(keep)
+
+
 def run_ablation(samples: TrajnetSamples, data: str | Path | None = None, k: int = 20, seed: int = 0,
                  weights: str | Path | None = None, variants: tuple[str, ...] = tuple(VARIANTS),
                  with_cv_noise: bool = True) -> list[EvalResult]:
