@@ -36,6 +36,8 @@ class Scene:
             list the boundaries of walkable pockets inside obstacles too (even-odd rule, see
             ``obstacles_from_mask``): fill all polygons at once to get the obstacle area.
         image: uint8 [H, W, 3] BGR reference image, or None (synthetic scene).
+        data_root: the SDD root it was loaded from (None: synthetic or hand-made), where its forecaster
+            context (labels, walkable mask) is read from.
     """
 
     scene_id: str
@@ -43,6 +45,7 @@ class Scene:
     walkable: np.ndarray
     obstacles: tuple[np.ndarray, ...] = ()
     image: np.ndarray | None = None
+    data_root: str | None = None
 
     @property
     def shape_px(self) -> tuple[int, int]:
@@ -75,7 +78,8 @@ class Scene:
         """What a forecaster may see of this scene: the same context as ``forecaster eval`` (one builder)."""
         from forecaster.data.scenes import scene_context
 
-        return scene_context(self.scene_id, image=self.image, meters_per_pixel=self.meters_per_pixel, walkable=self.walkable)
+        return scene_context(self.scene_id, self.data_root, image=self.image, meters_per_pixel=self.meters_per_pixel,
+                             walkable=self.walkable)
 
 
 def _freeze(a: np.ndarray) -> np.ndarray:
@@ -117,7 +121,7 @@ def _load_sdd_scene(scene_id: str, root: Path) -> Scene:
 
     assets = load_scene_assets(scene_id, root)
     polys, walkable = obstacles_from_mask(assets.walkable, assets.meters_per_pixel)
-    return Scene(scene_id, assets.meters_per_pixel, _freeze(walkable), polys, _freeze(assets.image))
+    return Scene(scene_id, assets.meters_per_pixel, _freeze(walkable), polys, _freeze(assets.image), str(root))
 
 
 def known_scenes(data: str | Path | None = None) -> list[str]:

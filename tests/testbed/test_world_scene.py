@@ -87,3 +87,13 @@ def test_sdd_scene_obstacles_match_the_luna_mask(sdd_root):
 def test_unknown_scene_lists_known_ones(sdd_root):
     with pytest.raises(ValueError, match=r"unknown scene 'nowhere_7'.*known scenes: synthetic, .*little_0"):
         load_scene("nowhere_7", sdd_root)
+
+
+def test_scene_context_reads_the_root_the_scene_came_from(sdd_root, monkeypatch):
+    """``--data DIR`` without LOOPCAST_SDD: the forecaster context comes from the same root as the scene."""
+    from testbed.world.scene import load_scene
+
+    scene = load_scene("little_0", sdd_root)
+    monkeypatch.delenv("LOOPCAST_SDD", raising=False)
+    ctx = scene.context()
+    assert ctx.semantic is not None and ctx.image.shape[:2] == scene.walkable.shape
