@@ -143,16 +143,16 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="forecaster", description="Open-loop evaluation of trajectory forecasters on SDD TrajNet.")
-    sub = p.add_subparsers(dest="cmd", required=True)
+def _data_arg(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--data", default=None, help="SDD root (default: $LOOPCAST_SDD)")
 
-    def data_arg(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--data", default=None, help="SDD root (default: $LOOPCAST_SDD)")
 
+def _add_list(sub) -> None:
     sp = sub.add_parser("list", help="registered forecasters")
     sp.set_defaults(fn=_cmd_list)
 
+
+def _add_eval(sub) -> None:
     sp = sub.add_parser("eval", help="minADE/minFDE on a split or any TrajNet-format CSV")
     sp.add_argument("--model", nargs="+", required=True, help="registered name or package.module:ClassName")
     g = sp.add_mutually_exclusive_group()
@@ -162,24 +162,30 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--json", default=None, help="write the results as JSON")
     sp.add_argument("--save-predictions", default=None, help="write metaId, trajectories [N,K,12,2] px, probabilities [N,K] to an NPZ")
-    data_arg(sp)
+    _data_arg(sp)
     sp.set_defaults(fn=_cmd_eval)
 
+
+def _add_fit(sub) -> None:
     sp = sub.add_parser("fit", help="fit a baseline's parameters on the validation split")
     sp.add_argument("what", choices=("cv-noise",))
     sp.add_argument("--k", type=int, default=20)
     sp.add_argument("--seed", type=int, default=0)
-    data_arg(sp)
+    _data_arg(sp)
     sp.set_defaults(fn=_cmd_fit)
 
+
+def _add_bench(sub) -> None:
     sp = sub.add_parser("bench", help="samples/s per model and data-loading times, one JSON line")
     sp.add_argument("--model", nargs="+", default=["static", "cv", "cv-noise"])
     sp.add_argument("--repeats", type=int, default=5)
     sp.add_argument("--p2t", action="store_true", help="p2t planner timings instead (value iteration, 256 agents x 20 goals, CPU)")
     sp.add_argument("--threads", type=int, default=1, help="torch threads for --p2t")
-    data_arg(sp)
+    _data_arg(sp)
     sp.set_defaults(fn=_cmd_bench)
 
+
+def _add_train(sub) -> None:
     sp = sub.add_parser("train", help="train a p2t part (goal model, reward model); best epoch on val is kept")
     sp.add_argument("target", choices=("p2t", "p2t-goal", "p2t-reward", "p2t-generator"),
                     help="p2t: every stage from scratch with the committed config (forecaster/models/p2t/train_p2t.json)")
@@ -215,9 +221,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--init", default=None, help="p2t-generator: start stage 2 from these generator weights (skips stage 1)")
     sp.add_argument("--no-resume", action="store_true", help="ignore an existing resumable checkpoint")
     sp.add_argument("--threads", type=int, default=1, help="torch threads")
-    data_arg(sp)
+    _data_arg(sp)
     sp.set_defaults(fn=_cmd_train)
 
+
+def _add_ablate(sub) -> None:
     sp = sub.add_parser("ablate", help="p2t with one piece swapped per variant, on the same seeded samples: one table")
     sp.add_argument("what", choices=("p2t",))
     g = sp.add_mutually_exclusive_group()
@@ -232,9 +240,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--weights", default=None, help="generator checkpoint (default: the committed one)")
     sp.add_argument("--json", default=None, help="write one row per variant (same keys as forecaster eval --json)")
     sp.add_argument("--threads", type=int, default=1)
-    data_arg(sp)
+    _data_arg(sp)
     sp.set_defaults(fn=_cmd_ablate)
 
+
+def _add_show(sub) -> None:
     sp = sub.add_parser("show", help="figure of one agent: the seed paper's Figure 2 row")
     sp.add_argument("what", choices=("p2t",))
     sp.add_argument("--scene", required=True, help="scene id, e.g. quad_0")
@@ -245,8 +255,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--reward-weights", default=None)
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--threads", type=int, default=1)
-    data_arg(sp)
+    _data_arg(sp)
     sp.set_defaults(fn=_cmd_show)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="forecaster", description="Open-loop evaluation of trajectory forecasters on SDD TrajNet.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    for add in (_add_list, _add_eval, _add_fit, _add_bench, _add_train, _add_ablate, _add_show):
+        add(sub)
     return p
 
 

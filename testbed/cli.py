@@ -190,47 +190,52 @@ def _video_args(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--video-codec", choices=("h264", "vp9"), default="h264", help="H.264 MP4 (default) or VP9 WebM")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="testbed", description="Closed-loop robot navigation among SDD crowds.")
-    sub = p.add_subparsers(dest="cmd", required=True)
+def _reference_arg(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--reference", default="cv", metavar="NAME",
+                    help="compare every forecaster with this one on the paired episodes (default: cv)")
 
-    def common(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--forecaster", nargs="+", default=None,
-                        help="names or package.module:ClassName (default: static cv cv-noise [p2t] [oracle])")
-        sp.add_argument("--scene", nargs="+", default=None, help="SDD videos (scenario files that accept scenes)")
-        sp.add_argument("--episodes", type=int, default=None, help="episodes per scene (scenario files that accept it)")
-        sp.add_argument("--workers", type=int, default=1, help="parallel episodes (local processes or Ray CPUs)")
-        sp.add_argument("--engine", choices=("local", "ray"), default="local")
-        sp.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT (default: start a local Ray)")
-        sp.add_argument("--timeout-s", type=float, default=None, help="wall-clock limit of one episode")
-        sp.add_argument("--latency", choices=("none", "measured", "fixed"), default="none", help="forecaster latency in the loop")
-        sp.add_argument("--video", action="store_true", help="same as the default: index.html with videos")
-        sp.add_argument("--no-html", action="store_true", help="do not write index.html at the end")
-        _video_args(sp)
-        sp.add_argument("--no-progress", action="store_true")
-        sp.add_argument("--data", default=None, help="SDD root (default: $LOOPCAST_SDD)")
-        reference(sp)
 
-    def reference(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--reference", default="cv", metavar="NAME",
-                        help="compare every forecaster with this one on the paired episodes (default: cv)")
+def _run_args(sp: argparse.ArgumentParser) -> None:
+    """The options ``run`` and ``sweep`` share (RunOptions)."""
+    sp.add_argument("--forecaster", nargs="+", default=None,
+                    help="names or package.module:ClassName (default: static cv cv-noise [p2t] [oracle])")
+    sp.add_argument("--scene", nargs="+", default=None, help="SDD videos (scenario files that accept scenes)")
+    sp.add_argument("--episodes", type=int, default=None, help="episodes per scene (scenario files that accept it)")
+    sp.add_argument("--workers", type=int, default=1, help="parallel episodes (local processes or Ray CPUs)")
+    sp.add_argument("--engine", choices=("local", "ray"), default="local")
+    sp.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT (default: start a local Ray)")
+    sp.add_argument("--timeout-s", type=float, default=None, help="wall-clock limit of one episode")
+    sp.add_argument("--latency", choices=("none", "measured", "fixed"), default="none", help="forecaster latency in the loop")
+    sp.add_argument("--video", action="store_true", help="same as the default: index.html with videos")
+    sp.add_argument("--no-html", action="store_true", help="do not write index.html at the end")
+    _video_args(sp)
+    sp.add_argument("--no-progress", action="store_true")
+    sp.add_argument("--data", default=None, help="SDD root (default: $LOOPCAST_SDD)")
+    _reference_arg(sp)
 
+
+def _add_run(sub) -> None:
     sp = sub.add_parser("run", help="run a scenario file for several forecasters and print the side-by-side table")
     sp.add_argument("scenario_file")
-    sp.add_argument("--controller", default=None, help="mpc (default: the scenario's), straight, or package.module:ClassName")
+    sp.add_argument("--controller", default=None,
+                    help="mpc (default: the scenario's), sampling, straight, or package.module:ClassName")
     sp.add_argument("--seed", type=int, default=None)
     sp.add_argument("--out", default=None, help="run folder (default runs/<scenario file stem>)")
-    common(sp)
+    _run_args(sp)
     sp.set_defaults(fn=_cmd_run)
 
+
+def _add_sweep(sub) -> None:
     sp = sub.add_parser("sweep", help="scenario files × scenes × forecasters × controllers × seeds into one run folder")
     sp.add_argument("scenario_files", nargs="+")
     sp.add_argument("--controller", nargs="+", default=None)
     sp.add_argument("--seeds", nargs="+", type=int, default=None)
     sp.add_argument("--out", default=None, help="run folder (default runs/<first scenario file stem>)")
-    common(sp)
+    _run_args(sp)
     sp.set_defaults(fn=_cmd_sweep)
 
+
+def _add_report(sub) -> None:
     sp = sub.add_parser("report", help="rebuild tables and plots of a run folder from episodes.jsonl")
     sp.add_argument("run_dir")
     sp.add_argument("--no-trajnet", action="store_true", help="skip the TrajNet test columns")
@@ -238,9 +243,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--video", action="store_true", help="same as --html (videos are rendered from the records)")
     _video_args(sp)
     sp.add_argument("--data", default=None)
-    reference(sp)
+    _reference_arg(sp)
     sp.set_defaults(fn=_cmd_report)
 
+
+def _add_bench(sub) -> None:
     sp = sub.add_parser("bench", help="performance figures as one JSON line")
     for part in ("sim-only", "mpc", "episodes", "sweep"):
         sp.add_argument(f"--{part}", action="store_true", help=f"only the {part} part (several may be given)")
@@ -248,12 +255,21 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--data", default=None)
     sp.set_defaults(fn=_cmd_bench)
 
+
+def _add_render(sub) -> None:
     sp = sub.add_parser("render", help="a PNG frame (and optionally a short MP4) of one SDD scene")
     sp.add_argument("--scene", default="little_0")
     sp.add_argument("--png", default="docs/frame.png")
     sp.add_argument("--mp4", default=None)
     sp.add_argument("--data", default=None)
     sp.set_defaults(fn=_cmd_render)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="testbed", description="Closed-loop robot navigation among SDD crowds.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    for add in (_add_run, _add_sweep, _add_report, _add_bench, _add_render):
+        add(sub)
     return p
 
 

@@ -94,6 +94,7 @@ class MPCProblem:
     """The NLP of one :class:`ProblemShape` with its solvers and index maps."""
 
     def __init__(self, shape: ProblemShape):
+        """Long because it declares the whole CasADi problem (variables, parameters, dynamics, constraints, cost) once, in the order CasADi needs."""
         t0 = time.perf_counter()
         self.shape = shape
         n, s_n, o_n = shape.horizon_steps, shape.agent_slots, shape.static_slots

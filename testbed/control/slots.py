@@ -63,7 +63,9 @@ def fill_agent_slots(
     margin_m: float,
     robot_speed_max_mps: float = 0.0,
 ) -> AgentSlots:
-    """Fill ``n_slots`` agent × mode slots for MPC step times ``t_s`` [N] (seconds from now)."""
+    """Fill ``n_slots`` agent × mode slots for MPC step times ``t_s`` [N] (seconds from now).
+
+    Long because ranking, assigning and parking the agent × mode slots is one vectorised pass over shared arrays."""
     n = len(t_s)
     step_s = float(t_s[1] - t_s[0]) if n > 1 else float(t_s[0])
     robot_xy = np.asarray(robot_xy, dtype=float)

@@ -94,3 +94,14 @@ def test_every_module_imports_alone_in_a_fresh_interpreter():
 def test_no_module_over_the_size_limit():
     big = {m: n for m, p in _modules().items() if (n := len(p.read_text().splitlines())) > MAX_LINES}
     assert not big, f"modules over {MAX_LINES} lines: {big}"
+
+
+def test_long_functions_say_why():
+    """No function over ~60 lines without a reason ("Long because ...") in its docstring."""
+    long = []
+    for m, p in _modules().items():
+        for n in ast.walk(ast.parse(p.read_text())):
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and n.end_lineno - n.lineno + 1 > 60:
+                if "long because" not in (ast.get_docstring(n) or "").lower():
+                    long.append(f"{m}.{n.name} ({n.end_lineno - n.lineno + 1} lines)")
+    assert not long, f"functions over 60 lines with no reason in their docstring: {long}"

@@ -66,7 +66,8 @@ def bench_p2t(data: str | Path | None = None, samples: int = 256, latency_calls:
 
 def profile_table(data: str | Path | None = None, agents: int = 20, calls: int = 10) -> str:
     """Markdown table: cumulative ms per ``predict`` by stage (cProfile), legacy vs fast, one process,
-    ``agents`` agents of the first test scene; plus the unprofiled interleaved p50s and their ratio."""
+    ``agents`` agents of the first test scene; plus the unprofiled interleaved p50s and their ratio.
+    Long because it times each stage of ``predict`` in sequence and formats them in one table; splitting it would scatter one measurement."""
     import cProfile
     import pstats
 

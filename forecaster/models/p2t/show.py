@@ -36,6 +36,7 @@ def _agent(scene: str, sample: int, split: str, grid, data):
 
 def show_figure(scene: str, sample: int, out: str | Path, split: str = "test", goal_weights=None, reward_weights=None,
                 data=None, seed: int = 0, goals: int = 20) -> str:
+    """Long because it lays out the paper's six-panel Figure 2 row; each panel is a few plotting calls."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -195,7 +195,9 @@ def _score(kind: str, val: dict) -> float:
 
 
 def train(cfg: TrainConfig, out: str | Path, data=None, resume: bool = True, log=sys.stderr) -> dict:
-    """Train, validate every epoch, keep the best on val in ``out``; returns the summary dict."""
+    """Train, validate every epoch, keep the best on val in ``out``; returns the summary dict.
+
+    Long because it is one training loop (epochs, validation, best-on-val checkpoint, resumable state) whose steps share state."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     out = Path(out)

@@ -199,7 +199,9 @@ def validate(model: TrajectoryGenerator, sd: SplitData, size: int, cfg: GenTrain
 
 def train_generator(cfg: GenTrainConfig, out: str | Path | None = None, data=None, resume: bool = True,
                     planner: PlannerModels | None = None, log=sys.stderr) -> dict:
-    """Both stages; keeps the best epoch on val in ``out``; returns a summary dict."""
+    """Both stages; keeps the best epoch on val in ``out``; returns a summary dict.
+
+    Long because it is one training loop with two stages, validation, checkpointing and resumption; the steps share state."""
     torch.manual_seed(cfg.seed)
     out = Path(out or default_generator_weights())
     t_start = time.perf_counter()
