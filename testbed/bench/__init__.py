@@ -100,7 +100,7 @@ def bench_episodes(data, quick: bool) -> dict:
 def _bench_scenarios(data, quick: bool):
     from testbed.scenario.loader import load_scenarios
 
-    root = Path(__file__).resolve().parent.parent / "scenarios"
+    root = Path(__file__).resolve().parent.parent.parent / "scenarios"
     try:
         resolve_data_root(data)
         return load_scenarios(root / "sdd_crossings.py", data=data, scenes=["little_0"], episodes=2 if quick else 4)

@@ -106,3 +106,10 @@ def test_a_second_run_cannot_share_a_live_run_folder(tmp_path):
         with run_lock(tmp_path) as lock:
             assert lock.read_text() == str(__import__("os").getpid())
     assert not (tmp_path / LOCK_FILE).exists()
+
+
+def test_bench_finds_the_scenario_files():
+    """``testbed bench`` loads scenarios/ from the repository (it moved into testbed/bench/)."""
+    from testbed.bench import _bench_scenarios
+
+    assert len(_bench_scenarios(None, quick=True)) >= 2
