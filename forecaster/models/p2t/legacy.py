@@ -3,8 +3,9 @@ that ``forecaster bench --p2t`` can time old against new in the same run and the
 that the fast path gives the same output. Do not optimise or "fix" this module; do not use it
 anywhere else. It shares the trained modules (weights) of a :class:`P2TForecaster` and uses only
 their unchanged methods (``SceneMotionModel.forward``, ``TrajectoryGenerator.forward``); every
-function the speed-up rewrote is copied here verbatim (value iteration, roll-outs, planner glue,
-k-means, the per-chunk candidate sampler and ``predict``).
+function the speed-up rewrote is copied here verbatim (value iteration, planner glue, k-means, the
+per-chunk candidate sampler and ``predict``); the helpers it did not change (``_lse4``,
+``_end_term``, ``_propagate``, roll-outs, visitation, farthest-point init) are imported, not copied.
 """
 
 from __future__ import annotations
@@ -19,27 +20,12 @@ from forecaster.models.p2t.dataset import build_grid_data
 from forecaster.models.p2t.generator import MAX_WAYPOINTS, cell_feature_maps, waypoints_from_paths
 from forecaster.models.p2t.goal import sample_goals
 from forecaster.models.p2t.grid import local_to_world, rotation
-from forecaster.models.p2t.mdp import END, GAMMA, N_ACTIONS, NEG, VI_STEPS, Policy
+from forecaster.models.p2t.kmeans import farthest_point_init
+from forecaster.models.p2t.mdp import (
+    END, GAMMA, N_ACTIONS, NEG, VI_STEPS, Policy, _end_term, _lse4, _propagate, rollout, visitation_frequencies,
+)
 
 # -- mdp.py (before) ------------------------------------------------------------------------------
-
-
-def _end_term(shape, goal, dtype, device):
-    b, h, w = shape
-    e = torch.full((b, h * w), NEG, dtype=dtype, device=device)
-    e[torch.arange(b, device=device), goal] = 0.0
-    return e.view(b, 1, h, w)
-
-
-def _lse4(buf):
-    a, b = buf[:, :-2, 1:-1], buf[:, 2:, 1:-1]
-    c, d = buf[:, 1:-1, :-2], buf[:, 1:-1, 2:]
-    m = torch.maximum(torch.maximum(a, b), torch.maximum(c, d))
-    acc = torch.exp(a - m)
-    acc += torch.exp(b - m)
-    acc += torch.exp(c - m)
-    acc += torch.exp(d - m)
-    return acc.log_().add_(m)
 
 
 def soft_value_iteration(reward, goal, steps=VI_STEPS, gamma=GAMMA):
@@ -66,70 +52,7 @@ def soft_value_iteration(reward, goal, steps=VI_STEPS, gamma=GAMMA):
     return Policy(log_pi, v, goal)
 
 
-def _propagate(d, pi):
-    flow = d[:, None] * pi[:, :4]
-    nxt = torch.zeros_like(d)
-    nxt[:, :-1, :] += flow[:, 0, 1:, :]
-    nxt[:, 1:, :] += flow[:, 1, :-1, :]
-    nxt[:, :, :-1] += flow[:, 2, :, 1:]
-    nxt[:, :, 1:] += flow[:, 3, :, :-1]
-    return nxt
-
-
-def visitation_frequencies(policy, start, horizon=VI_STEPS):
-    with torch.no_grad():
-        pi = policy.log_pi.exp()
-        b = pi.shape[0]
-        h, w = policy.shape
-        d = torch.zeros((b, h * w), dtype=pi.dtype, device=pi.device)
-        d[torch.arange(b), start] = 1.0
-        d = d.view(b, h, w)
-        svf = torch.zeros_like(d)
-        absorbed = torch.zeros(b, dtype=pi.dtype, device=pi.device)
-        done = torch.zeros(b, dtype=pi.dtype, device=pi.device)
-        for _ in range(horizon):
-            svf += d
-            absorbed += done
-            done = done + (d * pi[:, END]).flatten(1).sum(1)
-            d = _propagate(d, pi)
-    return svf, absorbed
-
-
-def rollout(policy, start, samples, max_len=VI_STEPS, generator=None):
-    with torch.no_grad():
-        b = policy.log_pi.shape[0]
-        h, w = policy.shape
-        pi = policy.log_pi.exp().flatten(2).transpose(1, 2)
-        cur = start.view(b, 1).expand(b, samples).clone()
-        alive = torch.ones((b, samples), dtype=torch.bool)
-        out = torch.full((b, samples, max_len), -1, dtype=torch.long)
-        rows = torch.arange(b)[:, None].expand(b, samples)
-        step = torch.tensor([-w, w, -1, 1, 0])
-        for t in range(max_len):
-            out[:, :, t] = torch.where(alive, cur, torch.full_like(cur, -1))
-            probs = pi[rows, cur].reshape(-1, N_ACTIONS)
-            a = torch.multinomial(probs, 1, generator=generator).view(b, samples)
-            alive = alive & (a != END)
-            cur = torch.where(alive, cur + step[a], cur)
-    return out
-
-
 # -- kmeans.py (before) ---------------------------------------------------------------------------
-
-
-def farthest_point_init(x, w, k):
-    a, m, _ = x.shape
-    rows = torch.arange(a)
-    first = torch.argmax(w, dim=1)
-    idx = [first]
-    d = ((x - x[rows, first][:, None]) ** 2).sum(-1)
-    d = torch.where(w > 0, d, torch.full_like(d, -1.0))
-    for _ in range(1, k):
-        nxt = torch.argmax(d, dim=1)
-        idx.append(nxt)
-        dn = ((x - x[rows, nxt][:, None]) ** 2).sum(-1)
-        d = torch.where(w > 0, torch.minimum(d, dn), d)
-    return torch.stack(idx, 1)
 
 
 def kmeans(x, w, k, iters=5):
