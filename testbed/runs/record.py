@@ -15,6 +15,7 @@ recomputes every figure offline. The record has two parts:
 from __future__ import annotations
 
 import hashlib
+from functools import lru_cache
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -139,8 +140,19 @@ def load_arrays(rec: EpisodeRecord, run_dir: str | Path | None = None) -> dict[s
     path = Path(run_dir) / rec.arrays_file
     if not path.is_file():
         raise FileNotFoundError(f"episode {rec.key!r}: its arrays file {path} is missing")
+    st = path.stat()
+    return _read_npz(str(path), st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=8)
+def _read_npz(path: str, mtime_ns: int, size: int) -> dict[str, np.ndarray]:
+    """One read per sidecar while its metrics are computed (TTC, encounters and forensics all need it);
+    keyed by modification time and size, so a rewritten file is read again. Arrays are read-only."""
     with np.load(path) as z:
-        return {k: z[k] for k in z.files}
+        out = {k: z[k] for k in z.files}
+    for a in out.values():
+        a.setflags(write=False)
+    return out
 
 
 def _finite(obj: Any) -> Any:
