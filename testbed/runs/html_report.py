@@ -57,11 +57,11 @@ def paired_table(summary: dict) -> dict | None:
     names = []
     for p in paired["pairs"]:
         names += [k for k in p.get("metrics", {}) if k not in names]
-    head = ["forecaster", "vs", "n", "verdict", "separated", "MDD at-fault"] + [f"Δ {n}" for n in names]
+    head = ["forecaster", "vs", "n", "separated", "MDD at-fault"] + [f"Δ {n}" for n in names]
     rows = []
     for p in paired["pairs"]:
         cells = [(p.get("forecaster"), p.get("forecaster")), (p.get("reference"), p.get("reference")), (p.get("n"), p.get("n")),
-                 (p.get("verdict", ""), p.get("verdict", "")), ("yes" if p.get("separated") else "no", int(bool(p.get("separated")))),
+                 ("yes" if p.get("separated") else "no", int(bool(p.get("separated")))),
                  (_fmt(p.get("mdd_at_fault"), "{:.3f}"), _num(p.get("mdd_at_fault")))]
         for n in names:
             d = p.get("metrics", {}).get(n)
@@ -75,7 +75,8 @@ def paired_table(summary: dict) -> dict | None:
                 text += f" ({d['discordant'][0]}/{d['discordant'][1]})"
             cells.append((text, _num(d.get("diff"))))
         rows.append(cells)
-    return {"head": head, "rows": rows, "reference": paired.get("reference")}
+    verdicts = [p["verdict"] for p in paired["pairs"] if p.get("verdict")]
+    return {"head": head, "rows": rows, "reference": paired.get("reference"), "verdicts": verdicts}
 
 
 def encounter_tables(summary: dict) -> list[dict]:
