@@ -14,7 +14,7 @@ from testbed import Scenario
 
 def scenarios(seed: int = 0):
     # quad_0 is 1983 x 1088 px at 0.0436 m/px (86 x 47 m). Cross the open north side of the quad, left to right.
-    for i, start_s in enumerate((0.0, 4.0)):  # two start times in the 17 s recording
+    for i, start_s in enumerate((0.0, 3.5)):  # two start times in the 16.9 s recording
         yield Scenario(
             name=f"quad0_cross_{i}",
             scene_id="quad_0",

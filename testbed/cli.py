@@ -26,11 +26,12 @@ class RunOptions:
         html: write index.html (tables, plots, episode browser, videos) at the end.
         videos: worst episodes per forecaster with a video in index.html (0: thumbnails only).
         video_codec: h264 (MP4) or vp9 (WebM). video: same as html (older command lines).
-        latency: forecaster latency in the loop (none, measured, fixed).
+        latency: forecaster latency in the loop (none, measured, fixed); latency_s: the delay for ``fixed``.
         progress: show a progress bar; print_table: print the side-by-side table at the end.
         engine: local or ray; address: a Ray cluster (auto or HOST:PORT).
         timeout_s: wall-clock limit of one episode.
         reference: the forecaster every other one is compared with, episode by episode (testbed/runs/paired.py).
+        retry_failed: rerun the episodes recorded as failed; force: run even if another live run holds the folder.
     """
 
     forecasters: tuple[str, ...] | None = None
@@ -46,12 +47,15 @@ class RunOptions:
     videos: int = 5
     video_codec: str = "h264"
     latency: str = "none"
+    latency_s: float | None = None
     progress: bool = True
     print_table: bool = True
     engine: str = "local"
     address: str | None = None
     timeout_s: float | None = None
     reference: str = "cv"
+    retry_failed: bool = False
+    force: bool = False
 
 
 def run_scenario_file(path: str, options: RunOptions = RunOptions()) -> dict:
@@ -63,30 +67,30 @@ def run_sweep_files(paths: list[str], options: RunOptions = RunOptions()) -> dic
     """A sweep: scenario files × scenes × forecasters × controllers × seeds. Every input is validated
     (names, options, scenes, start/goal, time windows) before the first episode runs."""
     from testbed import plugins
-    from testbed.runs.episode import EpisodeConfig
-    from testbed.runs.provenance import record_run
+    from testbed.runs.provenance import data_digest, record_run
     from testbed.runs.report import markdown_table, summarize_run
     from testbed.runs.sweep import expand, run_sweep, validate_tasks
     from testbed.scenario.loader import file_hash, load_scenarios
 
     o = options
-    config = EpisodeConfig(latency=o.latency, timeout_s=o.timeout_s)
-    tasks, skipped = [], []
+    config = _loop_config(o)
+    tasks, skipped, digest, said = [], [], data_digest(o.data), set()
     for path in paths:
         for sd in o.seeds or [None]:
-            scenarios, warned = _load_counting_skips(load_scenarios, path, data=o.data, episodes=o.episodes, seed=sd,
+            scenarios, warned = _load_counting_skips(load_scenarios, path, said, data=o.data, episodes=o.episodes, seed=sd,
                                                      scenes=list(o.scenes) if o.scenes else None)
             skipped += warned
             names = list(o.forecasters or plugins.default_forecasters(scenarios))
             plugins.check_names(names, list(o.controllers or []))
             for ctrl in o.controllers or [None]:
-                tasks.extend(expand(str(path), file_hash(path), scenarios, names, ctrl, config))
+                tasks.extend(expand(str(path), file_hash(path), scenarios, names, ctrl, config, digest))
     validate_tasks(tasks, o.data)
     out_dir = Path(o.out or Path("runs") / Path(paths[0]).stem)
     record_run(out_dir, [str(p) for p in paths], o.data)
     _write_placement(out_dir, tasks, skipped)
     t0 = time.perf_counter()
-    ran = run_sweep(tasks, out_dir, workers=o.workers, data=o.data, progress=o.progress, engine=o.engine, address=o.address)
+    ran = run_sweep(tasks, out_dir, workers=o.workers, data=o.data, progress=o.progress, retry_failed=o.retry_failed,
+                    engine=o.engine, address=o.address, force=o.force)
     wall = time.perf_counter() - t0
     summary = summarize_run(out_dir, o.data, reference=o.reference)
     html = _html(out_dir, summary, o.data, o.videos, o.video_codec) if o.html or o.video else None
@@ -99,21 +103,38 @@ def run_sweep_files(paths: list[str], options: RunOptions = RunOptions()) -> dic
     return summary
 
 
-def _load_counting_skips(load, path, **options) -> tuple[list, list[str]]:
+def _loop_config(o: RunOptions):
+    """The loop settings of a run; ``--latency-s`` belongs to ``--latency fixed`` and nothing else."""
+    from testbed.runs.episode import EpisodeConfig
+
+    if o.latency == "fixed" and o.latency_s is None:
+        raise ValueError("--latency fixed needs --latency-s SECONDS (the forecast's delay)")
+    if o.latency != "fixed" and o.latency_s is not None:
+        raise ValueError(f"--latency-s only applies to --latency fixed (got --latency {o.latency})")
+    return EpisodeConfig(latency=o.latency, fixed_latency_s=o.latency_s or 0.0, timeout_s=o.timeout_s)
+
+
+def _load_counting_skips(load, path, said: set[str], **options) -> tuple[list, list[str]]:
     """Load a scenario file; each slot its placement skipped is one PlacementWarning, printed as one line
-    and returned (the report counts them), never an error."""
+    and returned (the report counts them), never an error. Options the file ignores are said once per run."""
     import warnings
 
     from testbed.placement import PlacementWarning
+    from testbed.scenario.loader import IgnoredOptionWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", PlacementWarning)
+        warnings.simplefilter("always", IgnoredOptionWarning)
         scenarios = load(path, **options)
     skipped = []
     for w in caught:
         if issubclass(w.category, PlacementWarning):
             skipped.append(str(w.message))
             print(f"warning: {path}: {w.message}", file=sys.stderr)
+        elif issubclass(w.category, IgnoredOptionWarning):
+            if str(w.message) not in said:
+                said.add(str(w.message))
+                print(f"note: {w.message}", file=sys.stderr)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return scenarios, skipped
@@ -136,23 +157,76 @@ def _html(out_dir: Path, summary: dict, data, videos: int, codec: str) -> Path:
     return write_html_report(out_dir, summary, data, videos, codec)
 
 
+def flag_int(low: int):
+    """An argparse type: an integer >= ``low`` (argparse names the flag in its error)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {value}")
+        return value
+    return parse
+
+
+def flag_float(low: float, open_low: bool = False):
+    """An argparse type: a finite number >= ``low`` (> ``low`` with ``open_low``); nan and inf are refused."""
+    import math
+
+    want = f"{'>' if open_low else '>='} {low:g}"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number {want}, got {text!r}") from None
+        if not math.isfinite(value) or value < low or (open_low and value == low):
+            raise argparse.ArgumentTypeError(f"expected a finite number {want}, got {text!r}")
+        return value
+    return parse
+
+
 def _options(args: argparse.Namespace, **extra) -> RunOptions:
-    return RunOptions(forecasters=tuple(args.forecaster) if args.forecaster else None, out=args.out, workers=args.workers,
+    from testbed.runs.sweep import usable_cpus
+
+    workers = args.workers if args.workers is not None else (usable_cpus() if args.engine == "local" else 1)
+    return RunOptions(forecasters=tuple(args.forecaster) if args.forecaster else None, out=args.out, workers=workers,
                       data=args.data, episodes=args.episodes, scenes=tuple(args.scene) if args.scene else None,
                       video=args.video, html=not args.no_html, videos=args.videos, video_codec=args.video_codec,
-                      latency=args.latency, progress=not args.no_progress, engine=args.engine,
-                      address=args.address, timeout_s=args.timeout_s, reference=args.reference, **extra)
+                      latency=args.latency, latency_s=args.latency_s, progress=not args.no_progress, engine=args.engine,
+                      address=args.address, timeout_s=args.timeout_s, reference=args.reference,
+                      retry_failed=args.retry_failed, force=args.force, **extra)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    run_scenario_file(args.scenario_file, _options(args, controllers=(args.controller,) if args.controller else None,
-                                                   seeds=(args.seed,) if args.seed is not None else None))
-    return 0
+    return _interruptible(run_scenario_file, args.scenario_file,
+                          _options(args, controllers=(args.controller,) if args.controller else None,
+                                   seeds=(args.seed,) if args.seed is not None else None))
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    run_sweep_files(args.scenario_files, _options(args, controllers=tuple(args.controller) if args.controller else None,
-                                                  seeds=tuple(args.seeds) if args.seeds else None))
+    return _interruptible(run_sweep_files, args.scenario_files,
+                          _options(args, controllers=tuple(args.controller) if args.controller else None,
+                                   seeds=tuple(args.seeds) if args.seeds else None))
+
+
+def _interruptible(fn, *fn_args) -> int:
+    """A run stopped by Ctrl-C / SIGTERM: say what was saved and how to resume, exit 130."""
+    import shlex
+
+    from testbed.runs.stopping import EXIT_INTERRUPTED, RunInterrupted
+
+    try:
+        fn(*fn_args)
+    except RunInterrupted as exc:
+        print(f"\n{exc}. Resume with the same command (finished episodes are kept):\n  "
+              f"{shlex.join(['testbed', *sys.argv[1:]])}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:  # while the report was written: every episode is already saved
+        print("\ninterrupted while writing the report; the episodes are saved: rebuild it with "
+              "`testbed report RUN_DIR --html`", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
 
 
@@ -184,7 +258,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _video_args(sp: argparse.ArgumentParser) -> None:
-    sp.add_argument("--videos", type=int, default=5, metavar="N",
+    sp.add_argument("--videos", type=flag_int(0), default=5, metavar="N",
                     help="index.html: videos of the N worst episodes per forecaster, each beside the same episode under the "
                          "other forecasters (default 5; 0: thumbnails only)")
     sp.add_argument("--video-codec", choices=("h264", "vp9"), default="h264", help="H.264 MP4 (default) or VP9 WebM")
@@ -197,15 +271,20 @@ def _reference_arg(sp: argparse.ArgumentParser) -> None:
 
 def _run_args(sp: argparse.ArgumentParser) -> None:
     """The options ``run`` and ``sweep`` share (RunOptions)."""
-    sp.add_argument("--forecaster", nargs="+", default=None,
-                    help="names or package.module:ClassName (default: static cv cv-noise [p2t] [oracle])")
-    sp.add_argument("--scene", nargs="+", default=None, help="SDD videos (scenario files that accept scenes)")
-    sp.add_argument("--episodes", type=int, default=None, help="episodes per scene (scenario files that accept it)")
-    sp.add_argument("--workers", type=int, default=1, help="parallel episodes (local processes or Ray CPUs)")
+    sp.add_argument("--forecaster", nargs="+", action="extend", default=None,
+                    help="names or package.module:ClassName; repeated flags add up (default: static cv cv-noise [p2t] [oracle])")
+    sp.add_argument("--scene", nargs="+", action="extend", default=None, help="SDD videos (scenario files that accept scenes)")
+    sp.add_argument("--episodes", type=flag_int(1), default=None, help="episodes per scene (scenario files that accept it)")
+    sp.add_argument("--workers", type=flag_int(1), default=None,
+                    help="parallel episodes (default: the usable cores; local runs are capped at them, Ray is not)")
     sp.add_argument("--engine", choices=("local", "ray"), default="local")
     sp.add_argument("--address", default=None, help="Ray cluster: auto or HOST:PORT (default: start a local Ray)")
-    sp.add_argument("--timeout-s", type=float, default=None, help="wall-clock limit of one episode")
-    sp.add_argument("--latency", choices=("none", "measured", "fixed"), default="none", help="forecaster latency in the loop")
+    sp.add_argument("--timeout-s", type=flag_float(0.0, open_low=True), default=None, help="wall-clock limit of one episode")
+    sp.add_argument("--latency", choices=("none", "measured", "fixed"), default="none",
+                    help="forecaster latency in the loop: none, measured (its compute time) or fixed (--latency-s)")
+    sp.add_argument("--latency-s", type=flag_float(0.0), default=None, help="the forecast delay of --latency fixed, seconds")
+    sp.add_argument("--retry-failed", action="store_true", help="rerun the episodes recorded as failed")
+    sp.add_argument("--force", action="store_true", help="run even if another live run holds the run folder's lock")
     sp.add_argument("--video", action="store_true", help="same as the default: index.html with videos")
     sp.add_argument("--no-html", action="store_true", help="do not write index.html at the end")
     _video_args(sp)
@@ -219,7 +298,7 @@ def _add_run(sub) -> None:
     sp.add_argument("scenario_file")
     sp.add_argument("--controller", default=None,
                     help="mpc (default: the scenario's), sampling, straight, or package.module:ClassName")
-    sp.add_argument("--seed", type=int, default=None)
+    sp.add_argument("--seed", type=flag_int(0), default=None)
     sp.add_argument("--out", default=None, help="run folder (default runs/<scenario file stem>)")
     _run_args(sp)
     sp.set_defaults(fn=_cmd_run)
@@ -229,7 +308,7 @@ def _add_sweep(sub) -> None:
     sp = sub.add_parser("sweep", help="scenario files × scenes × forecasters × controllers × seeds into one run folder")
     sp.add_argument("scenario_files", nargs="+")
     sp.add_argument("--controller", nargs="+", default=None)
-    sp.add_argument("--seeds", nargs="+", type=int, default=None)
+    sp.add_argument("--seeds", nargs="+", type=flag_int(0), default=None)
     sp.add_argument("--out", default=None, help="run folder (default runs/<first scenario file stem>)")
     _run_args(sp)
     sp.set_defaults(fn=_cmd_sweep)

@@ -66,13 +66,13 @@ class EpisodeConfig:
                                ("fixed_latency_s", self.fixed_latency_s >= 0, ">= 0")):
             if not ok:
                 raise ValueError(f"EpisodeConfig.{name} must be {want}, got {getattr(self, name)!r}")
-        if self.timeout_s is not None and self.timeout_s <= 0:
-            raise ValueError(f"EpisodeConfig.timeout_s must be > 0 or None, got {self.timeout_s}")
+        if self.timeout_s is not None and not (self.timeout_s > 0 and math.isfinite(self.timeout_s)):
+            raise ValueError(f"EpisodeConfig.timeout_s must be a finite number > 0 or None, got {self.timeout_s}")
 
     def digest_fields(self) -> dict:
         """The settings that change an episode's outcome (part of what a rerun compares)."""
         return {"forecast_radius_m": self.forecast_radius_m, "max_forecast_agents": self.max_forecast_agents,
-                "latency": self.latency, "fixed_latency_s": self.fixed_latency_s}
+                "latency": self.latency, "fixed_latency_s": self.fixed_latency_s, "timeout_s": self.timeout_s}
 
 
 class EpisodeTimeout(RuntimeError):

@@ -95,6 +95,8 @@ class EpisodeRecord:
 
     @staticmethod
     def from_json(d: dict[str, Any]) -> "EpisodeRecord":
+        """Parse one JSON line; a line that is valid JSON but not a record is a ValueError naming the field."""
+        _check_line(d)
         d = dict(d)
         d["contacts"] = [Contact(**_contact_fields(c)) for c in d.get("contacts", [])]
         d["goal"] = tuple(d.get("goal", (0.0, 0.0)))
@@ -102,6 +104,25 @@ class EpisodeRecord:
             d[name] = [float("inf") if v is None else v for v in d.get(name, [])]
         known = {f.name for f in fields(EpisodeRecord)}
         return EpisodeRecord(**{k: v for k, v in d.items() if k in known})
+
+
+RECORD_STATUSES = ("ok", "failed")
+_LIST_FIELDS = ("times_s", "robot", "commands", "requested", "clipped", "min_dist_agents_m", "min_dist_obstacles_m",
+                "contacts", "controller_ms", "forecaster_ms", "forecast_min_ade_m", "forecast_min_fde_m")
+
+
+def _check_line(d: Any) -> None:
+    if not isinstance(d, dict):
+        raise ValueError(f"expected a JSON object (an episode record), got {type(d).__name__} {str(d)[:40]!r}")
+    if not isinstance(d.get("key"), str) or not d["key"]:
+        raise ValueError(f"field 'key' must be a non-empty string, got {d.get('key')!r}")
+    if not isinstance(d.get("meta"), dict):
+        raise ValueError(f"field 'meta' must be an object, got {d.get('meta')!r}")
+    if d.get("status") not in RECORD_STATUSES:
+        raise ValueError(f"field 'status' must be one of {RECORD_STATUSES}, got {d.get('status')!r}")
+    for name in _LIST_FIELDS:
+        if name in d and not isinstance(d[name], list):
+            raise ValueError(f"field {name!r} must be a list, got {type(d[name]).__name__}")
 
 
 def _contact_fields(c: dict[str, Any]) -> dict[str, Any]:

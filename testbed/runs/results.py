@@ -16,14 +16,15 @@ EPISODES_FILE = "episodes.jsonl"
 LOCK_FILE = ".lock"
 
 
-class RunFolderBusy(RuntimeError):
+class RunFolderBusy(ValueError):
     """Another live run is writing to this run folder."""
 
 
 @contextmanager
-def run_lock(run_dir: Path) -> Iterator[Path]:
+def run_lock(run_dir: Path, force: bool = False) -> Iterator[Path]:
     """Keep two runs out of one folder: ``<run_dir>/.lock`` holds the running process's pid. A lock
-    left by a process that no longer exists (killed with SIGKILL) is taken over, with a warning."""
+    left by a process that no longer exists (killed with SIGKILL) is taken over, with a warning;
+    ``force`` takes over a live one too (both runs then append; resume keys keep records consistent)."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / LOCK_FILE
@@ -36,10 +37,12 @@ def run_lock(run_dir: Path) -> Iterator[Path]:
                 pid = int(path.read_text().strip() or "0")
             except (OSError, ValueError):
                 pid = 0
-            if pid > 0 and _alive(pid):
+            if pid > 0 and _alive(pid) and not force:
                 raise RunFolderBusy(f"{run_dir} is in use by another run (pid {pid}, see {path}); wait for it, "
-                                    f"or give another --out") from None
-            warnings.warn(f"{path}: taking over the lock of a run that is no longer running (pid {pid})", stacklevel=3)
+                                    f"give another --out, or --force") from None
+            alive = pid > 0 and _alive(pid)
+            warnings.warn(f"{path}: taking over the lock of " + (f"the live run pid {pid} (--force): both now run the same "
+                          f"episodes" if alive else f"a run that is no longer running (pid {pid})"), stacklevel=3)
             path.unlink(missing_ok=True)
     with os.fdopen(fd, "w") as fh:
         fh.write(str(os.getpid()))
@@ -92,14 +95,14 @@ def read_records(run_dir: Path) -> list[EpisodeRecord]:
                 continue
             try:
                 rec = replace(EpisodeRecord.from_json(json.loads(line)), run_dir=str(run_dir))
-            except (json.JSONDecodeError, TypeError, KeyError) as exc:
+            except (ValueError, TypeError, KeyError) as exc:  # JSONDecodeError is a ValueError
                 warnings.warn(f"{path}:{i}: skipping corrupt episode line ({type(exc).__name__}: {exc})", stacklevel=2)
                 continue
             by_key[rec.key] = rec
     return list(by_key.values())
 
 
-def finished_keys(run_dir: Path, retry_failed: bool = False) -> dict[str, str | None]:
-    """Keys already done (ok, and failed unless ``retry_failed``) -> the digest of the scenario they ran.
-    A rerun skips a key only when its scenario is unchanged (same start, goal, window, seed, options)."""
-    return {r.key: r.meta.get("scenario_digest") for r in read_records(run_dir) if r.ok or not retry_failed}
+def finished_keys(run_dir: Path, retry_failed: bool = False) -> dict[str, EpisodeRecord]:
+    """Keys already done (ok, and failed unless ``retry_failed``) -> their record; the sweep reruns a key
+    whose record ran another scenario, settings, checkpoint or data root (testbed/runs/sweep.py)."""
+    return {r.key: r for r in read_records(run_dir) if r.ok or not retry_failed}

@@ -9,9 +9,8 @@ any number of workers (episodes are seeded; controllers reset their warm start p
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import multiprocessing as mp
 import sys
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
@@ -19,7 +18,9 @@ from typing import Iterable
 from testbed import plugins
 from testbed.runs.episode import EpisodeConfig, episode_key, record_base, run_episode, scenario_digest, scenario_meta
 from testbed.runs.record import EpisodeRecord
+from testbed.runs.pool import run_in_processes
 from testbed.runs.results import append_record, finished_keys, run_lock
+from testbed.runs.stopping import HardStop, RunInterrupted, stop_on_signals
 from testbed.scenario.spec import Scenario
 
 
@@ -34,10 +35,12 @@ class EpisodeTask:
     scenario_file: str
     scenario_hash: str
     config: EpisodeConfig = field(default_factory=EpisodeConfig)
+    data_digest: str | None = None
 
 
 def expand(scenario_file: str, scenario_hash: str, scenarios: Iterable[Scenario], forecasters: Iterable[str],
-           controller: str | None = None, config: EpisodeConfig = EpisodeConfig()) -> list[EpisodeTask]:
+           controller: str | None = None, config: EpisodeConfig = EpisodeConfig(),
+           data_digest: str | None = None) -> list[EpisodeTask]:
     """Every forecaster runs the identical scenarios (same starts, goals, seeds, windows). Scenario-major order:
     a run stopped early (or extended later) has every forecaster on the same episodes, ready to pair."""
     tasks = []
@@ -45,7 +48,9 @@ def expand(scenario_file: str, scenario_hash: str, scenarios: Iterable[Scenario]
     for s in scenarios:
         for fc in forecasters:
             ctrl = controller or s.controller
-            tasks.append(EpisodeTask(episode_key(scenario_file, s, fc, ctrl), s, fc, ctrl, scenario_file, scenario_hash, config))
+            digest = None if s.agent_source == "synthetic" else data_digest  # a synthetic crowd reads no data
+            tasks.append(EpisodeTask(episode_key(scenario_file, s, fc, ctrl), s, fc, ctrl, scenario_file, scenario_hash,
+                                     config, digest))
     return tasks
 
 
@@ -68,7 +73,8 @@ def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
     meta = {"loopcast_version": __version__, "scenario_file": task.scenario_file, "scenario_hash": task.scenario_hash,
             "forecaster": task.forecaster, "controller": task.controller, "seed": task.scenario.seed,
             "scene_id": task.scenario.scene_id, "scenario": scenario_meta(task.scenario),
-            "scenario_digest": scenario_digest(task.scenario, task.config), "latency": task.config.latency}
+            "scenario_digest": scenario_digest(task.scenario, task.config), "latency": task.config.latency,
+            "data_digest": task.data_digest}
     base = record_base(task.scenario, task.key, meta)
     try:
         fc = plugins.forecaster(task.forecaster)
@@ -108,23 +114,50 @@ def validate_tasks(tasks: list[EpisodeTask], data: str | None = None) -> None:
         make_world(t.scenario, data)
 
 
-def _worker_died(t: EpisodeTask, exc: BaseException) -> EpisodeRecord:
-    return EpisodeRecord(key=t.key, meta={"forecaster": t.forecaster, "controller": t.controller, "seed": t.scenario.seed},
-                         status="failed", reason=f"worker died: {type(exc).__name__}: {exc}")
+def _failed(t: EpisodeTask, reason: str) -> EpisodeRecord:
+    """The record of an episode that did not finish in its worker (the worker died or raised)."""
+    return EpisodeRecord(key=t.key, meta={"forecaster": t.forecaster, "controller": t.controller, "seed": t.scenario.seed,
+                                          "scene_id": t.scenario.scene_id, "scenario_digest": scenario_digest(t.scenario, t.config)},
+                         status="failed", reason=reason)
+
+
+def usable_cpus() -> int:
+    """The cores this process may run on (its affinity mask), not the machine's total."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+def task_fingerprint(t: EpisodeTask) -> dict:
+    """What a finished episode must match to be kept on a rerun under the same key: the scenario and loop
+    settings (scenario_digest), the forecaster's weights (checkpoint id) and, for SDD scenes, the data root."""
+    return {"scenario_digest": scenario_digest(t.scenario, t.config),
+            "forecaster_checkpoint": plugins.forecaster_checkpoint(t.forecaster), "data_digest": t.data_digest}
 
 
 def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, data: str | None = None,
-              progress: bool = True, retry_failed: bool = False, engine: str = "local", address: str | None = None) -> int:
+              progress: bool = True, retry_failed: bool = False, engine: str = "local", address: str | None = None,
+              force: bool = False) -> int:
     """Run every task not yet in ``run_dir``; returns how many episodes ran now.
 
-    ``engine='local'``: in this process (``workers`` 1) or a spawn process pool. ``engine='ray'``:
-    one Ray task per episode on ``address`` (None: a local Ray with ``workers`` CPUs; 'auto' or
-    HOST:PORT: an existing cluster). Records are appended as each episode finishes.
+    ``engine='local'``: in this process (``workers`` 1) or on worker processes (testbed/runs/pool.py;
+    capped at the usable cores, with a warning). ``engine='ray'``: one Ray task per episode on ``address``
+    (None: a local Ray with ``workers`` CPUs; 'auto' or HOST:PORT: an existing cluster). Records are
+    appended as each episode finishes. Ctrl-C / SIGTERM: the running episodes finish and are saved,
+    then ``RunInterrupted`` is raised; a second signal abandons them (``HardStop``). ``force``: run even
+    if another live run holds the folder's lock.
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if engine == "local" and workers > usable_cpus():
+        warnings.warn(f"--workers {workers} is more than the {usable_cpus()} usable cores: using {usable_cpus()} "
+                      f"(use --engine ray for a cluster)", stacklevel=2)
+        workers = usable_cpus()
     seen: set[str] = set()
     for t in tasks:
         if t.key in seen:
@@ -132,36 +165,61 @@ def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, d
                              f"{t.scenario_file} (scenario names must be unique per file)")
         seen.add(t.key)
     run_dir = Path(run_dir)
-    with run_lock(run_dir):
+    with run_lock(run_dir, force=force):
         return _run_unlocked(tasks, run_dir, workers, data, progress, retry_failed, engine, address)
+
+
+def pending_tasks(tasks: list[EpisodeTask], run_dir: Path, retry_failed: bool = False) -> list[EpisodeTask]:
+    """The tasks without a matching finished record (failed ones count as finished unless ``retry_failed``)."""
+    done = finished_keys(run_dir, retry_failed)
+    todo = []
+    for t in tasks:
+        rec = done.get(t.key)
+        if rec is None:
+            todo.append(t)
+            continue
+        # a failed episode is kept (until --retry-failed) when its scenario is unchanged; an ok one must
+        # also have run the same weights on the same data
+        want = task_fingerprint(t) if rec.ok else {"scenario_digest": scenario_digest(t.scenario, t.config)}
+        if any(rec.meta.get(k) != v for k, v in want.items()):
+            todo.append(t)
+    return todo
 
 
 def _run_unlocked(tasks: list[EpisodeTask], run_dir: Path, workers: int, data: str | None, progress: bool,
                   retry_failed: bool, engine: str, address: str | None) -> int:
-    done = finished_keys(run_dir, retry_failed)
-    todo = [t for t in tasks if t.key not in done or done[t.key] not in (None, scenario_digest(t.scenario, t.config))]
+    todo = pending_tasks(tasks, run_dir, retry_failed)
     bar = _progress(len(tasks), len(tasks) - len(todo), progress)
+    ran = 0
+
+    def save(rec: EpisodeRecord) -> None:
+        nonlocal ran
+        append_record(run_dir, rec)
+        ran += 1
+        bar.update(1)
+
     try:
-        if engine == "ray":
-            _run_ray(todo, run_dir, workers, data, address, bar)
-        elif workers == 1:
-            for t in todo:
-                append_record(run_dir, run_task(t, data))
-                bar.update(1)
-        else:
-            with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=bound_threads) as pool:
-                futures = {pool.submit(run_task, t, data): t for t in todo}
-                for fut in cf.as_completed(futures):
-                    t = futures[fut]
-                    try:
-                        rec = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - a dead worker fails its episode only
-                        rec = _worker_died(t, exc)
-                    append_record(run_dir, rec)
-                    bar.update(1)
+        with stop_on_signals() as stop:
+            if engine == "ray":
+                _run_ray(todo, save, workers, data, address, stop)
+            elif workers == 1:
+                for t in todo:
+                    if stop.requested:
+                        break
+                    rec = run_task(t, data)
+                    if stop.hard:  # a second signal reached the episode: it is not a clean run
+                        raise HardStop(stop.signal_name)
+                    save(rec)
+            else:
+                run_in_processes(todo, run_task, lambda t: (t, data), workers, on_result=lambda t, rec: save(rec),
+                                 on_failure=lambda t, reason: save(_failed(t, reason)), stop=stop, setup=bound_threads)
+    except HardStop:
+        raise RunInterrupted(ran, len(todo) - ran, str(run_dir), hard=True) from None
     finally:
         bar.close()
-    return len(todo)
+    if stop.requested:
+        raise RunInterrupted(ran, len(todo) - ran, str(run_dir))
+    return ran
 
 
 def _ray_task(task: EpisodeTask, data) -> EpisodeRecord:
@@ -169,7 +227,8 @@ def _ray_task(task: EpisodeTask, data) -> EpisodeRecord:
     return run_task(task, data)
 
 
-def _run_ray(todo: list[EpisodeTask], run_dir: Path, workers: int, data, address: str | None, bar) -> None:
+def _run_ray(todo: list[EpisodeTask], save, workers: int, data, address: str | None, stop) -> None:
+    """At most ``workers`` episodes in flight, so a stop request leaves few to finish; a crashed task fails alone."""
     try:
         import ray
     except ImportError as exc:
@@ -178,20 +237,30 @@ def _run_ray(todo: list[EpisodeTask], run_dir: Path, workers: int, data, address
     if started:
         kwargs = {"address": address} if address else {"num_cpus": workers}
         ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
+    window = max(workers, int(ray.cluster_resources().get("CPU", workers)))
+    pending: dict = {}
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
         data_ref = ray.put(data)  # shipped once, shared by every task
-        pending = {remote.remote(t, data_ref): t for t in todo}
-        while pending:
+        queue = list(reversed(todo))
+        while queue or pending:
+            while queue and not stop.requested and len(pending) < window:
+                t = queue.pop()
+                pending[remote.remote(t, data_ref)] = t
+            if not pending:
+                break
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
                 t = pending.pop(ref)
                 try:
                     rec = ray.get(ref)
                 except Exception as exc:  # noqa: BLE001 - a crashed worker fails its episode only
-                    rec = _worker_died(t, exc)
-                append_record(run_dir, rec)
-                bar.update(1)
+                    rec = _failed(t, f"worker died: {type(exc).__name__}: {exc}")
+                save(rec)
+    except HardStop:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
     finally:
         if started:
             ray.shutdown()

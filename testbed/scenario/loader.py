@@ -7,6 +7,7 @@ import importlib.util
 import inspect
 import sys
 import traceback
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,10 @@ class ScenarioFileError(ValueError):
 
 def file_hash(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+class IgnoredOptionWarning(UserWarning):
+    """A common option (--data, --episodes, --scene, --seed) the scenario file's scenarios() does not take."""
 
 
 def load_scenarios(path: str | Path, **options: Any) -> list[Scenario]:
@@ -41,9 +46,12 @@ def load_scenarios(path: str | Path, **options: Any) -> list[Scenario]:
         raise ScenarioFileError(f"{path}: defines no scenarios() function (it must return an iterable of testbed.Scenario)")
     params = inspect.signature(fn).parameters
     kwargs = {k: v for k, v in options.items() if v is not None and k in params}
-    unused = sorted(k for k, v in options.items() if v is not None and k not in params)
-    if unused:
-        raise ScenarioFileError(f"{path}: scenarios() does not accept option(s) {unused}; it takes {list(params)}")
+    # ``data`` is never ignored: the runner builds SDD worlds from it whether or not scenarios() takes it
+    unused = sorted(k for k, v in options.items() if v is not None and k not in params and k != "data")
+    if unused:  # e.g. --episodes for a one-episode tutorial file: said once, not an error
+        flags = ", ".join("--" + ("scene" if k == "scenes" else k) for k in unused)
+        warnings.warn(IgnoredOptionWarning(f"{path}: ignores {flags} (its scenarios() takes {list(params) or 'no options'})"),
+                      stacklevel=2)
     try:
         result = list(fn(**kwargs))
     except Exception as exc:  # noqa: BLE001

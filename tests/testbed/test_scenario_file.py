@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from testbed.scenario.spec import Scenario
-from testbed.scenario.loader import ScenarioFileError, load_scenarios
+from testbed.scenario.loader import IgnoredOptionWarning, ScenarioFileError, load_scenarios
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -37,9 +37,9 @@ def test_bad_contents(tmp_path):
     p.write_text("def scenarios():\n    return []\n")
     with pytest.raises(ScenarioFileError, match="returned no scenario"):
         load_scenarios(p)
-    p.write_text("def scenarios():\n    return []\n")
-    with pytest.raises(ScenarioFileError, match=r"does not accept option\(s\) \['episodes'\]"):
-        load_scenarios(p, episodes=3)
+    p.write_text("from testbed import Scenario\n\ndef scenarios():\n    return [Scenario(name='a', scene_id='synthetic', agent_source='synthetic')]\n")
+    with pytest.warns(IgnoredOptionWarning, match=r"ignores --episodes \(its scenarios\(\) takes no options\)"):
+        assert len(load_scenarios(p, episodes=3, data="/nowhere")) == 1
 
 
 def test_scenario_field_validation():
