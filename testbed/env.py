@@ -18,6 +18,15 @@ Reward (RewardConfig, after CrowdNav, Chen et al. 2019): progress towards the go
 or obstacle, and the discomfort term −``proximity_weight`` × (``proximity_m`` − d) × dt while
 the nearest agent's surface distance d is below ``proximity_m``. ``terminated`` at the goal (or
 at a contact onset with ``scenario.end_on_collision``); ``truncated`` at the time limit.
+
+Actions: (v_mps, omega_radps). A finite action outside the box is clipped to the robot's limits
+(speed, turn rate, acceleration) and counted (``info['clipped']``, ``info['clipped_count']``); a NaN
+or inf action, or one that is not two numbers, raises ``ValueError`` before anything moves
+(gymnasium's convention: an invalid action is the caller's bug, not a command to guess at).
+
+For RL libraries (stable-baselines3's ``check_env`` warns on the Dict's 2-D/3-D boxes and the
+un-normalised action box): ``flat_normalised(env)`` applies gymnasium's own ``RescaleAction`` to
+[-1, 1]² and ``FlattenObservation`` (one float32 vector; ``gymnasium.spaces.unflatten`` inverts it).
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.wrappers import FlattenObservation, RescaleAction
 
 from forecaster.api import Forecaster
 from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS
@@ -133,9 +143,9 @@ class SDDCrowdNavEnv(gym.Env):
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=float).reshape(2)
+        command = self._command(action)
         before = self.world.goal_distance_m
-        res = self.episode.advance((float(a[0]), float(a[1])))
+        res = self.episode.advance(command)
         if not self.episode.done:
             self.episode.prepare()  # the forecast the agent may act on at its next decision
         rc = self.reward_config
@@ -149,6 +159,23 @@ class SDDCrowdNavEnv(gym.Env):
             reward += rc.goal_reward
         truncated = self.world.done and not terminated
         return self._observation(), float(reward), bool(terminated), bool(truncated), self._info(res)
+
+    def _command(self, action: Any) -> tuple[float, float]:
+        """The action as (v, omega), checked before the world moves; finite out-of-box values are the
+        world's to clip and count, but NaN/inf would silently become some command, so they raise."""
+        expected = f"expected 2 finite numbers (v_mps, omega_radps) in {self.action_space}"
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{type(self).__name__}.step: action {action!r} is not numeric; {expected}") from e
+        if a.size != 2:
+            raise ValueError(f"{type(self).__name__}.step: action {action!r} has shape {a.shape}; {expected}")
+        a = a.reshape(2)
+        bad = [name for name, x in zip(("v_mps", "omega_radps"), a) if not np.isfinite(x)]
+        if bad:
+            raise ValueError(f"{type(self).__name__}.step: action {a.tolist()} has a non-finite {' and '.join(bad)}; "
+                             f"{expected} (finite values outside it are clipped and counted in info['clipped_count'])")
+        return float(a[0]), float(a[1])
 
     def set_forecast(self, forecast: Forecast | None) -> None:
         """Forecast to draw in the next frames (slots as in the observation; modes faded by probability)."""
@@ -206,3 +233,12 @@ class CircleCrossingEnv(SDDCrowdNavEnv):
 
     def _default_scenario(self, data: str | Path | None) -> Scenario:
         return circle_crossing()
+
+
+def flat_normalised(env: gym.Env) -> gym.Env:
+    """``env`` as MLP policies expect it, from gymnasium's own wrappers: actions in [-1, 1]² mapped affinely
+    onto the (v, omega) box (-1 is v_min_mps, i.e. standing still, and -omega_max), and the Dict observation
+    flattened to one float32 vector (keys in sorted order: agent_mask, agent_radius, agent_velocity, agents,
+    goal, robot). stable-baselines3's ``check_env`` is silent on it; usable as ``make_vec_env(wrapper_class=...)``.
+    The bounds are float32 because RescaleAction warns about float64 ones."""
+    return FlattenObservation(RescaleAction(env, np.float32(-1.0), np.float32(1.0)))
