@@ -353,8 +353,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     from forecaster.cli import run_command
 
+    # a user reads "warning: <what and where>", not the line of loopcast that noticed it
+    warnings.formatwarning = lambda message, category, *_args, **_kw: f"warning: {message}\n"
     return run_command(build_parser(), argv)
 
 
