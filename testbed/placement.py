@@ -102,6 +102,10 @@ class Placement:
     anchor_id: int
     meet_s: float
 
+    def signature(self) -> tuple:
+        """What makes two placements the same episode: start time, start and goal (to 1 cm)."""
+        return (round(self.start_s, 3), *np.round(self.start[:2], 2), *np.round(self.goal, 2))
+
 
 class PlacementWarning(UserWarning):
     """A slot that could not be placed (skipped; the run goes on and the report counts it)."""
@@ -163,20 +167,21 @@ def place_episodes(scene: Scene, agents: LoggedAgents, n: int, duration_s: float
     if len(ctx.samples) == 0:
         raise ValueError(f"scene {scene.scene_id}: no agent moves faster than {config.anchor_speed_mps} m/s early enough "
                          f"in the recording ({agents.first_s:.1f}-{agents.last_s:.1f} s): no episode can be placed")
-    out, skipped = [], Counter()
+    out, skipped, taken = [], Counter(), set()
     for j in range(n):
         rng = np.random.default_rng([seed, j])
         first = families[j % len(families)]
         rest = [f for f in dict.fromkeys(families + fallback) if f != first]
         order = [first] + rest[j % len(rest):] + rest[:j % len(rest)] if rest else [first]  # fallbacks take turns
         reasons: Counter = Counter()
-        placed = next((p for fam in order if (p := ctx.place(j, fam, rng, reasons)) is not None), None)
+        placed = next((p for fam in order if (p := ctx.place(j, fam, rng, reasons, taken)) is not None), None)
         if placed is None:
             skipped.update(reasons)
             warnings.warn(PlacementWarning(f"scene {scene.scene_id}: slot {j} skipped: no {'/'.join(order)} episode in "
                                            f"{config.tries} tries each (mostly: {reasons.most_common(1)[0][0]})"), stacklevel=2)
             continue
         out.append(placed)
+        taken.add(placed.signature())
     if not out:
         raise ValueError(f"scene {scene.scene_id}: no episode could be placed in any of {n} slots "
                          f"(reasons: {dict(skipped.most_common(3))})")
@@ -201,13 +206,19 @@ class _Context:
         feasible &= t <= agents.last_s - duration_s + 0.9 * config.length_m / CRUISE_SPEED_MPS
         self.samples = np.argwhere((speed >= config.anchor_speed_mps) & feasible & np.isfinite(speed))
 
-    def place(self, slot: int, family: str, rng: np.random.Generator, reasons: Counter) -> Placement | None:
+    def place(self, slot: int, family: str, rng: np.random.Generator, reasons: Counter,
+              taken: set = frozenset()) -> Placement | None:
+        """The slot's first admissible placement that is not an earlier slot's episode again: anchors are
+        drawn at random and start times snap to the 0.4 s grid, so two slots can land on the same episode
+        (10 % of 125 slots per scene did), which would count one outcome twice in the paired statistics."""
         for _ in range(self.c.tries):
             i, k = self.samples[rng.integers(len(self.samples))]
             d, flow = self._direction(family, int(i), int(k), rng)
             for length in np.linspace(self.c.length_m, self.c.min_length_m, 3):
                 p = self._try(slot, family, int(i), int(k), d, flow, float(length), rng, reasons)
-                if p is not None:
+                if p is not None and p.signature() in taken:
+                    reasons["the same episode as an earlier slot"] += 1
+                elif p is not None:
                     return p
         return None
 

@@ -115,3 +115,23 @@ def test_a_scene_with_no_episode_is_one_clear_error():
                            ("positions_m", "times_s", "ids", "classes", "radius_m", "first_s", "last_s")])
     with pytest.raises(ValueError, match="shorter than the shortest episode"):
         place_episodes(corridor(), short, 4, 18.0)
+
+
+def test_no_two_slots_are_the_same_episode():
+    """Start times snap to 0.4 s and anchors are drawn at random: on a short corridor recording with few anchors
+    many slots would repeat an earlier slot's episode (and count one outcome twice); each slot is unique."""
+    from testbed import placement
+
+    scene, agents = corridor(), corridor_agents(duration_s=20.0, every_s=10.0)
+    placed = place_episodes(scene, agents, 40, 18.0, families=("counter",), fallback=("along",), seed=0)
+    signatures = [p.signature() for p in placed]
+    assert len(set(signatures)) == len(signatures) == 40
+    # without the check the same draws repeat episodes: the test's scene is one where that happens
+    orig = placement._Context.place
+    placement._Context.place = lambda self, slot, family, rng, reasons, taken=frozenset(): orig(self, slot, family, rng, reasons)
+    try:
+        unchecked = [p.signature() for p in place_episodes(scene, agents, 40, 18.0, families=("counter",),
+                                                           fallback=("along",), seed=0)]
+    finally:
+        placement._Context.place = orig
+    assert len(set(unchecked)) < len(unchecked)
