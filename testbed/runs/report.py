@@ -123,9 +123,12 @@ def markdown_table(summary: dict) -> str:
                  "intervals say nothing about a difference, since every forecaster drives the same episodes; compare "
                  "forecasters with the paired table below. "
                  f"Identical episodes for every forecaster: {summary.get('identical_episodes')}.")
-    fails = {fc: r["failure_examples"] for fc, r in summary["rows"].items() if r["failed"]}
-    if fails:
-        lines.append("Failures: " + "; ".join(f"{fc}: {', '.join(ex)}" for fc, ex in fails.items()))
+    fails = {fc: r for fc, r in summary["rows"].items() if r["failed"]}
+    if fails:  # counted by reason (the part before the first colon), then examples
+        lines.append("Failures by reason: " + "; ".join(
+            f"{fc}: " + ", ".join(f"{why} ×{n}" for why, n in sorted(r["failure_reasons"].items(), key=lambda kv: -kv[1]))
+            for fc, r in fails.items()) + ". Examples: " + "; ".join(f"{fc}: {', '.join(r['failure_examples'][:2])}"
+                                                                    for fc, r in fails.items()))
     return "\n".join(lines)
 
 

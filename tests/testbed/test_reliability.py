@@ -245,3 +245,18 @@ def test_valid_json_that_is_not_a_record_is_skipped_with_file_and_line(tmp_path)
     assert any(f"{path}:4:" in m and "field 'status'" in m for m in msgs), msgs
     with pytest.warns(UserWarning):
         assert summarize_run(tmp_path, trajnet=False)["rows"]["cv"]["ok"] == 1
+
+
+def test_the_report_counts_failures_by_reason(tmp_path):
+    from testbed.runs.report import markdown_table, summarize_run
+    from testbed.runs.results import append_record
+    from testbed.runs.sweep import _failed
+
+    tasks = _tasks(3, "straight")
+    run_sweep(tasks[:1], tmp_path, progress=False)
+    append_record(tmp_path, _failed(tasks[1], "worker died: killed by SIGKILL"))
+    append_record(tmp_path, _failed(tasks[2], "worker died: killed by SIGSEGV"))
+    summary = summarize_run(tmp_path, trajnet=False)
+    assert summary["rows"]["cv"]["failure_reasons"] == {"worker died": 2}
+    assert "Failures by reason: cv: worker died ×2" in markdown_table(summary)
+    assert len(pending_tasks(tasks, tmp_path)) == 0 and len(pending_tasks(tasks, tmp_path, retry_failed=True)) == 2
