@@ -11,10 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS, RAW_FPS
 from forecaster.data.root import require_file, resolve_data_root
 
-from forecaster.constants import RAW_FPS
 LABELS = ("Pedestrian", "Biker", "Skater", "Cart", "Car", "Bus")
+FORMAT = 'track_id xmin ymin xmax ymax frame lost occluded generated "label"'
+# One forecasting window in raw frames: the first and last of 20 boxes 0.4 s (12 frames) apart.
+MIN_TRACK_FRAMES = round((HISTORY_STEPS + HORIZON_STEPS - 1) * FORECAST_DT_S * RAW_FPS)
 
 
 class AnnotationFormatError(ValueError):
@@ -59,7 +62,7 @@ def _diagnose(path: Path, lines: list[str]) -> None:
         if not parts:
             continue
         if len(parts) != 10:
-            raise AnnotationFormatError(f"{path}:{i}: {len(parts)} fields, expected 10 (track_id xmin ymin xmax ymax frame lost occluded generated \"label\")")
+            raise AnnotationFormatError(f"{path}:{i}: {len(parts)} fields, expected 10 ({FORMAT})")
         try:
             [int(p) for p in parts[:9]]
         except ValueError:
@@ -70,27 +73,51 @@ def _diagnose(path: Path, lines: list[str]) -> None:
 
 
 def read_annotations(path: str | Path) -> RawAnnotations:
-    """Parse one ``annotations.txt`` (vectorised; ~40k lines well under a second)."""
+    """Parse one ``annotations.txt`` (vectorised; ~40k lines well under a second). Errors name the file (and
+    line): a malformed line, or a file with no track long enough for one forecasting window."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"annotations file {path} does not exist")
-    text = path.read_text()
-    lines = text.splitlines()
     try:
-        split = [ln.rsplit(" ", 1) for ln in lines if ln.strip()]
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError as exc:
+        raise AnnotationFormatError(f"{path}: not a text file ({exc})") from None
+    try:
+        split = [ln.strip().rsplit(None, 1) for ln in lines if ln.strip()]
         nums = np.array(" ".join(s[0] for s in split).split(), dtype=np.int64).reshape(-1, 9)
         labels = np.array([s[1].strip('"') for s in split])
         if nums.shape[0] != len(split) or not np.isin(labels, LABELS).all():
             raise ValueError
-    except ValueError:
+    except (ValueError, IndexError):
         _diagnose(path, lines)
         raise AnnotationFormatError(f"{path}: malformed content") from None
     keep = nums[:, 6] == 0
     nums, labels = nums[keep], labels[keep]
+    _check_long_enough(path, len(split), nums)
     order = np.lexsort((nums[:, 5], nums[:, 0]))
     nums, labels = nums[order], labels[order]
     center = np.stack([(nums[:, 1] + nums[:, 3]) / 2.0, (nums[:, 2] + nums[:, 4]) / 2.0], axis=1)
     return RawAnnotations(nums[:, 0], nums[:, 5], center, nums[:, 7] == 1, nums[:, 8] == 1, labels, str(path))
+
+
+def _check_long_enough(path: Path, boxes: int, kept: np.ndarray) -> None:
+    """At least one track must span a forecasting window (8 observed + 12 future steps of 0.4 s), else nothing
+    downstream (episodes, windows, resampling) can use the file: say so here, naming it."""
+    if boxes == 0:
+        raise AnnotationFormatError(f"{path}: no boxes (empty file); expected one line per box: {FORMAT}")
+    if kept.shape[0] == 0:
+        raise AnnotationFormatError(f"{path}: all {boxes} boxes are marked lost; no track to read")
+    tids, inv = np.unique(kept[:, 0], return_inverse=True)
+    first = np.full(tids.size, np.iinfo(np.int64).max)
+    last = np.full(tids.size, np.iinfo(np.int64).min)
+    np.minimum.at(first, inv, kept[:, 5])
+    np.maximum.at(last, inv, kept[:, 5])
+    longest = int((last - first).max())
+    if longest < MIN_TRACK_FRAMES:
+        raise AnnotationFormatError(
+            f"{path}: too short to hold one track: {boxes} boxes, the longest of {tids.size} track(s) spans {longest} frames "
+            f"({longest / RAW_FPS:.1f} s); a track must span at least {MIN_TRACK_FRAMES} frames "
+            f"({MIN_TRACK_FRAMES / RAW_FPS:.1f} s: {HISTORY_STEPS} observed + {HORIZON_STEPS} future steps of {FORECAST_DT_S} s)")
 
 
 def annotations_path(scene_id: str, data: str | Path | None = None) -> Path:

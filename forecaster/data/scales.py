@@ -15,14 +15,22 @@ from forecaster.data.root import require_file
 def load_scales(root: Path) -> dict[str, float]:
     """``{'<scene>_<video>': meters_per_pixel}`` for every video in ``estimated_scales.yaml``."""
     path = require_file(root / "scales" / "estimated_scales.yaml", "pixel-to-metre scales")
-    with open(path) as fh:
-        raw = yaml.safe_load(fh)
+    try:
+        with open(path) as fh:
+            raw = yaml.safe_load(fh)
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not readable YAML ({exc})") from None
+    if not isinstance(raw, dict):
+        raise ValueError(f"{path}: expected a mapping scene -> video -> {{scale: ...}}, got {type(raw).__name__}")
     scales: dict[str, float] = {}
     for scene, videos in raw.items():
-        for video, entry in videos.items():
+        for video, entry in (videos.items() if isinstance(videos, dict) else [("?", None)]):
             if not isinstance(entry, dict) or "scale" not in entry:
                 raise ValueError(f"{path}: entry {scene}/{video} has no 'scale' field")
-            scales[f"{scene}_{video.replace('video', '')}"] = float(entry["scale"])
+            try:
+                scales[f"{str(scene).strip()}_{str(video).strip().replace('video', '')}"] = float(entry["scale"])
+            except (TypeError, ValueError):
+                raise ValueError(f"{path}: entry {scene}/{video}: scale {entry['scale']!r} is not a number") from None
     return scales
 
 
@@ -31,7 +39,10 @@ def load_trajnet_scene_table(root: Path) -> dict[str, dict[str, str]]:
     """Rows of ``trajnet_scene_scales.csv`` keyed by scene id (split, scale, n_traj)."""
     path = require_file(root / "scales" / "trajnet_scene_scales.csv", "TrajNet scene table")
     with open(path, newline="") as fh:
-        return {row["sceneId"]: row for row in csv.DictReader(fh)}
+        rows = [{k.strip(): (v or "").strip() for k, v in row.items() if k} for row in csv.DictReader(fh)]
+    if rows and "sceneId" not in rows[0]:
+        raise ValueError(f"{path}: no sceneId column (columns: {', '.join(rows[0])})")
+    return {row["sceneId"]: row for row in rows}
 
 
 def meters_per_pixel(root: Path, scene_id: str) -> float:

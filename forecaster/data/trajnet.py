@@ -8,6 +8,9 @@ raw 30 fps frame numbers), so new evaluation sets can be plugged in.
 from __future__ import annotations
 
 import csv
+import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +32,10 @@ SPLITS = ("train", "val", "test", "train-full")
 
 class TrajnetFormatError(ValueError):
     """A TrajNet file violates the format; the message names the file and the metaId or line."""
+
+
+class TrajnetWarning(UserWarning):
+    """A TrajNet file was passed over for another (a stale or unreadable NPZ); the message names both."""
 
 
 @dataclass(frozen=True)
@@ -128,54 +135,98 @@ def _assemble(path: str, meta_rows, scene_rows, track_rows, frame_rows, xy_rows,
 
 
 def read_trajnet_csv(path: str | Path, root: Path | None = None) -> TrajnetSamples:
-    """Read a TrajNet-format CSV (header ``metaId,sceneId,trackId,frame,x,y``)."""
+    """Read a TrajNet-format CSV (header ``metaId,sceneId,trackId,frame,x,y``). Whitespace around a field
+    and blank lines are ignored; every error names the file and, where it applies, the line."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"TrajNet CSV {path} does not exist")
-    with open(path, newline="") as fh:
-        reader = csv.reader(fh)
-        header = next(reader, None)
-        if header is None or tuple(h.strip() for h in header) != CSV_COLUMNS:
-            raise TrajnetFormatError(f"{path}: line 1: header {header}, expected {','.join(CSV_COLUMNS)}")
-        rows = list(reader)
-    if not rows:
-        raise TrajnetFormatError(f"{path}: no data rows after the header")
-    bad = [i for i, r in enumerate(rows) if len(r) != 6]
-    if bad:
-        raise TrajnetFormatError(f"{path}: line {bad[0] + 2}: {len(rows[bad[0]])} fields, expected 6 ({','.join(CSV_COLUMNS)})")
+    rows, lines = _csv_rows(path)
     cols = list(zip(*rows))
+    meta, track, frame = (_int_column(path, rows, lines, cols, j) for j in (0, 2, 3))
     try:
-        meta = np.array(cols[0], dtype=np.float64).astype(np.int64)
-        track = np.array(cols[2], dtype=np.float64).astype(np.int64)
-        frame = np.array(cols[3], dtype=np.float64).astype(np.int64)
         xy = np.stack([np.array(cols[4], dtype=np.float64), np.array(cols[5], dtype=np.float64)], axis=1)
     except ValueError:
-        for i, r in enumerate(rows):
-            try:
-                [float(r[j]) for j in (0, 2, 3, 4, 5)]
-            except ValueError:
-                raise TrajnetFormatError(f"{path}: line {i + 2}: non-numeric field in {r}") from None
-        raise
+        i = next(i for i, r in enumerate(rows) if not _is_float(r[4]) or not _is_float(r[5]))
+        raise TrajnetFormatError(f"{path}: line {lines[i]}: non-numeric field in {rows[i]}") from None
     if not np.all(np.isfinite(xy)):
         i = int(np.nonzero(~np.isfinite(xy).all(axis=1))[0][0])
-        raise TrajnetFormatError(f"{path}: line {i + 2}: x,y must be finite, got {rows[i][4:]}")
-    return _assemble(str(path), meta, np.array(cols[1], dtype=object), track, frame, xy, root)
+        raise TrajnetFormatError(f"{path}: line {lines[i]}: x,y must be finite, got {rows[i][4:]}")
+    scene = np.array([s.strip() for s in cols[1]], dtype=object)
+    return _assemble(str(path), meta, scene, track, frame, xy, root)
+
+
+def _csv_rows(path: Path) -> tuple[list[list[str]], list[int]]:
+    """The data rows (header checked, blank lines dropped) and each row's line number in the file."""
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = next(reader, None)
+            if header is None or tuple(h.strip() for h in header) != CSV_COLUMNS:
+                raise TrajnetFormatError(f"{path}: line 1: header {header}, expected {','.join(CSV_COLUMNS)}")
+            for r in reader:
+                if any(f.strip() for f in r):
+                    rows.append(r)
+                    lines.append(reader.line_num)
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise TrajnetFormatError(f"{path}: line {reader.line_num + 1}: not a text CSV ({exc})") from None
+    if not rows:
+        raise TrajnetFormatError(f"{path}: no data rows after the header")
+    bad = [i for i, r in enumerate(rows) if len(r) != len(CSV_COLUMNS)]
+    if bad:
+        raise TrajnetFormatError(f"{path}: line {lines[bad[0]]}: {len(rows[bad[0]])} fields, expected 6 ({','.join(CSV_COLUMNS)})")
+    return rows, lines
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def _int_column(path: Path, rows: list[list[str]], lines: list[int], cols: list[tuple[str, ...]], j: int) -> np.ndarray:
+    """Column ``j`` as int64; an error names the line, the column and the value when one is not an integer."""
+    try:
+        v = np.array(cols[j], dtype=np.float64)
+    except ValueError:
+        i = next(i for i, r in enumerate(rows) if not _is_float(r[j]))
+        raise TrajnetFormatError(f"{path}: line {lines[i]}: non-numeric field in {rows[i]}") from None
+    bad = np.nonzero(~np.isfinite(v) | (v != np.round(v)))[0]
+    if bad.size:
+        i = int(bad[0])
+        raise TrajnetFormatError(f"{path}: line {lines[i]}: {CSV_COLUMNS[j]} must be an integer, got {rows[i][j].strip()!r}")
+    return v.astype(np.int64)
+
+
+NPZ_ARRAYS = ("traj", "frames", "sceneId", "trackId", "metaId")
 
 
 def read_trajnet_npz(path: str | Path, root: Path | None = None) -> TrajnetSamples:
-    """Read the NPZ form (``traj`` [N,20,2], ``frames``, ``sceneId``, ``trackId``, ``metaId``)."""
+    """Read the NPZ form (``traj`` [N,20,2], ``frames`` [N,20], ``sceneId``, ``trackId``, ``metaId`` [N]);
+    a truncated or garbage file is a TrajnetFormatError naming it."""
     path = Path(path)
-    with np.load(path, allow_pickle=False) as z:
-        missing = {"traj", "frames", "sceneId", "trackId", "metaId"} - set(z.files)
-        if missing:
-            raise TrajnetFormatError(f"{path}: missing arrays {sorted(missing)}")
-        traj, frames, scene, track, meta = z["traj"], z["frames"], z["sceneId"], z["trackId"], z["metaId"]
-    n = traj.shape[0]
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = set(NPZ_ARRAYS) - set(z.files)
+            if missing:
+                raise TrajnetFormatError(f"{path}: missing arrays {sorted(missing)}; expected {', '.join(NPZ_ARRAYS)}")
+            traj, frames, scene, track, meta = (z[k] for k in NPZ_ARRAYS)
+    except (OSError, ValueError, EOFError, TypeError, zipfile.BadZipFile, zlib.error) as exc:
+        if isinstance(exc, TrajnetFormatError):
+            raise
+        raise TrajnetFormatError(f"{path}: not a readable NPZ archive ({type(exc).__name__}: {exc})") from None
+    n = traj.shape[0] if traj.ndim else -1
     if traj.shape[1:] != (WINDOW, 2) or frames.shape != (n, WINDOW):
-        raise TrajnetFormatError(f"{path}: traj has shape {traj.shape}, expected [N, {WINDOW}, 2] and frames [N, {WINDOW}]")
+        raise TrajnetFormatError(f"{path}: traj has shape {traj.shape}, frames {frames.shape}; expected [N, {WINDOW}, 2] and [N, {WINDOW}]")
+    odd = [f"{k} {a.shape}" for k, a in (("sceneId", scene), ("trackId", track), ("metaId", meta)) if a.shape != (n,)]
+    if odd:
+        raise TrajnetFormatError(f"{path}: {', '.join(odd)}; expected shape ({n},) like traj's first axis")
     return _assemble(
-        str(path), np.repeat(meta, WINDOW), np.repeat(scene.astype(str), WINDOW).astype(object), np.repeat(track, WINDOW),
-        frames.reshape(-1), traj.reshape(-1, 2), root,
+        str(path), np.repeat(meta, WINDOW), np.repeat(np.char.strip(scene.astype(str)), WINDOW).astype(object),
+        np.repeat(track, WINDOW), frames.reshape(-1), traj.reshape(-1, 2), root,
     )
 
 
@@ -184,18 +235,33 @@ def load_split(split: str, data: str | Path | None = None) -> TrajnetSamples:
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
     root = resolve_data_root(data)
-    file_split = "test" if split == "test" else "train"
-    npz = root / "trajnet" / f"{file_split}_trajnet.npz"
-    if npz.is_file():
-        samples = read_trajnet_npz(npz, root)
-    else:
-        samples = read_trajnet_csv(require_file(root / "trajnet" / f"{file_split}_trajnet.csv", f"TrajNet {file_split} split"), root)
+    samples = read_split_file(root, "test" if split == "test" else "train")
     if split in ("test", "train-full"):
         return samples
     in_val = np.isin(samples.scene_id, VAL_VIDEOS)
     if split == "val" and not in_val.any():
         raise DataRootError(f"{samples.source}: none of the validation videos {VAL_VIDEOS} present")
     return samples.select(in_val if split == "val" else ~in_val)
+
+
+def read_split_file(root: Path, file_split: str) -> TrajnetSamples:
+    """``trajnet/<file_split>_trajnet.npz`` (fast), unless its CSV is newer (the CSV wins: the NPZ is a stale
+    copy) or the NPZ cannot be read (the CSV is read instead); both cases warn, naming both files."""
+    npz = root / "trajnet" / f"{file_split}_trajnet.npz"
+    csv_path = root / "trajnet" / f"{file_split}_trajnet.csv"
+    if not npz.is_file():
+        return read_trajnet_csv(require_file(csv_path, f"TrajNet {file_split} split"), root)
+    if csv_path.is_file() and csv_path.stat().st_mtime > npz.stat().st_mtime:
+        warnings.warn(TrajnetWarning(f"{csv_path} is newer than {npz}: reading the CSV (delete or rebuild the stale NPZ "
+                                     "to load faster)"), stacklevel=3)
+        return read_trajnet_csv(csv_path, root)
+    try:
+        return read_trajnet_npz(npz, root)
+    except TrajnetFormatError as exc:
+        if not csv_path.is_file():
+            raise
+        warnings.warn(TrajnetWarning(f"{exc}; reading {csv_path} instead"), stacklevel=3)
+        return read_trajnet_csv(csv_path, root)
 
 
 def load_samples(split: str | None = None, csv_path: str | Path | None = None, data: str | Path | None = None) -> TrajnetSamples:
