@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from pathlib import Path
 
 import numpy as np
@@ -19,26 +20,54 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    """Every model on the same samples; one that fails is reported with its reason and the others are still
+    printed and written (exit code 1 when any failed)."""
     from forecaster.data import load_samples
-    from forecaster.evaluate import build_forecaster, evaluate, format_table
+    from forecaster.evaluate import format_table
+    from forecaster.registry import check_spec
 
+    for name in args.model:
+        check_spec(name)  # a misspelt name is a usage error (exit 2) before anything runs
     samples = load_samples(args.split, args.csv, args.data)
     source = f"csv:{args.csv}" if args.csv else args.split
-    results = []
+    results, failed = [], {}
     for name in args.model:
-        forecaster = build_forecaster(name, k=args.k, seed=args.seed)
-        res, traj_px, prob = evaluate(forecaster, samples, args.data, source)
-        results.append(res)
-        if args.save_predictions:
-            path = Path(args.save_predictions)
-            if len(args.model) > 1:
-                path = path.with_name(f"{path.stem}_{name.replace(':', '_').replace('/', '_')}{path.suffix}")
-            np.savez_compressed(path, metaId=samples.meta_id, trajectories=traj_px, probabilities=prob)
-            print(f"predictions written to {path}", file=sys.stderr)
-    print(format_table(results))
+        try:
+            results.append(_eval_one(name, samples, source, args))
+        except Exception as exc:  # noqa: BLE001 - one model's failure must not lose the others' results
+            failed[name] = f"{type(exc).__name__}: {exc}"
+            _report_failure(f"forecaster eval: model {name!r} failed: {failed[name]}", args)
+    if results:
+        print(format_table(results))
     if args.json:
         Path(args.json).write_text(json.dumps([r.as_dict() for r in results], indent=2) + "\n")
+        print(f"{len(results)} result(s) written to {args.json}", file=sys.stderr)
+    if failed:
+        print(f"forecaster eval: {len(failed)} of {len(args.model)} model(s) failed: {', '.join(failed)}"
+              + ("" if args.debug else " (--debug shows the tracebacks)"), file=sys.stderr)
+        return 1
     return 0
+
+
+def _eval_one(name: str, samples, source: str, args: argparse.Namespace):
+    from forecaster.evaluate import build_forecaster, evaluate
+
+    forecaster = build_forecaster(name, k=args.k, seed=args.seed)
+    res, traj_px, prob = evaluate(forecaster, samples, args.data, source)
+    if args.save_predictions:
+        path = Path(args.save_predictions)
+        if len(args.model) > 1:
+            path = path.with_name(f"{path.stem}_{name.replace(':', '_').replace('/', '_')}{path.suffix}")
+        np.savez_compressed(path, metaId=samples.meta_id, trajectories=traj_px, probabilities=prob)
+        print(f"predictions written to {path}", file=sys.stderr)
+    return res
+
+
+def _report_failure(line: str, args: argparse.Namespace) -> None:
+    """One line on stderr; with ``--debug`` the traceback of the exception being handled first."""
+    if getattr(args, "debug", False):
+        traceback.print_exc(file=sys.stderr)
+    print(line, file=sys.stderr)
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
@@ -162,6 +191,7 @@ def _add_eval(sub) -> None:
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--json", default=None, help="write the results as JSON")
     sp.add_argument("--save-predictions", default=None, help="write metaId, trajectories [N,K,12,2] px, probabilities [N,K] to an NPZ")
+    sp.add_argument("--debug", action="store_true", help="print the traceback of an error (a failed model, a bad input)")
     _data_arg(sp)
     sp.set_defaults(fn=_cmd_eval)
 
@@ -268,13 +298,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_command(parser: argparse.ArgumentParser, argv: list[str] | None) -> int:
-    """Parse and run a subcommand; a user error becomes one line on stderr and exit code 2."""
+    """Parse and run a subcommand; a user error becomes one line on stderr and exit code 2 (with ``--debug``,
+    where the subcommand has it, after its traceback)."""
     args = parser.parse_args(argv)
     try:
         return args.fn(args)
     except (ValueError, KeyError, FileNotFoundError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"{parser.prog} {args.cmd}: error: {msg}", file=sys.stderr)
+        _report_failure(f"{parser.prog} {args.cmd}: error: {msg}", args)
         return 2
 
 

@@ -80,6 +80,14 @@ def _accepted(factory: Callable[..., Any], options: dict[str, Any]) -> dict[str,
     return {k: v for k, v in options.items() if k in params}
 
 
+def check_spec(spec: str) -> None:
+    """ValueError listing the registered names unless ``spec`` is one of them or looks like an import path
+    (checked before anything is loaded or run)."""
+    if spec not in _REGISTRY and ":" not in spec:
+        raise ValueError(f"unknown forecaster {spec!r}; registered names: {', '.join(sorted(_REGISTRY))}, "
+                         "or give an import path 'package.module:ClassName'")
+
+
 def load_forecaster(spec: str, k: int | None = None, seed: int | None = None, **options: Any) -> Forecaster:
     """A new forecaster from a registered name or ``package.module:ClassName``.
 
@@ -87,14 +95,12 @@ def load_forecaster(spec: str, k: int | None = None, seed: int | None = None, **
     ``options`` are passed as given. Raises ValueError for an unknown name (listing the valid
     ones), a module that cannot be imported (naming it), or an object without ``predict``.
     """
+    check_spec(spec)
     if spec in _REGISTRY:
         target = _REGISTRY[spec].target
         factory = import_object(target, "forecaster") if isinstance(target, str) else target
-    elif ":" in spec:
-        factory = import_object(spec, "forecaster")
     else:
-        raise ValueError(f"unknown forecaster {spec!r}; registered names: {', '.join(sorted(_REGISTRY))}, "
-                         "or give an import path 'package.module:ClassName'")
+        factory = import_object(spec, "forecaster")
     offered = {**{n: v for n, v in (("k", k), ("seed", seed)) if v is not None}}
     return checked_plugin(factory(**_accepted(factory, offered), **options), spec, "forecaster", ("predict",))
 
