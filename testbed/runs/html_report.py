@@ -20,7 +20,7 @@ from testbed.runs import report_media as media
 from testbed.runs.metrics import Aggregate
 from testbed.runs.provenance import describe
 from testbed.runs.record import EpisodeRecord
-from testbed.runs.report import TABLE_METRICS, _ci, _fmt
+from testbed.runs.report import TABLE_METRICS, _ci, _fmt, trajnet_missing
 from testbed.runs.results import read_records
 
 INDEX_FILE = "index.html"
@@ -40,7 +40,8 @@ def side_by_side(summary: dict) -> dict:
         tj = row.get("trajnet_test")
         ep_ade, ep_fde = m["episode_min_ade_m"].mean, m["episode_min_fde_m"].mean
         cells = [(fc, fc), (f"{row['ok']}/{row['failed']}", row["ok"]),
-                 ((f"{tj['min_ade_px']:.2f} / {tj['min_fde_px']:.2f} (K={tj['k']})", tj["min_ade_px"]) if tj else ("–", None)),
+                 ((f"{tj['min_ade_px']:.2f} / {tj['min_fde_px']:.2f} (K={tj['k']})", tj["min_ade_px"]) if tj
+                  else (trajnet_missing(row), None)),
                  (f"{_fmt(ep_ade, '{:.2f}')} / {_fmt(ep_fde, '{:.2f}')}", _num(ep_ade))]
         for spec in TABLE_METRICS:
             a = m[spec.name]

@@ -38,7 +38,7 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
     """Aggregate per forecaster, compare every forecaster with ``reference`` on the paired episodes, break the
     safety metrics down by encounter; write summary.json/.csv/.md, paired.csv and plots; return the summary."""
     from testbed.runs.report_paired import encounter_summary
-    from testbed.runs.openloop import trajnet_test_scores
+    from testbed.runs.openloop import SKIPPED, trajnet_test_table
 
     run_dir = Path(run_dir)
     records = read_records(run_dir)
@@ -48,6 +48,9 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
     for r in records:
         by_fc[r.meta.get("forecaster", "?")].append(r)
     cache = {r.key: episode_metrics(r) for r in records if r.ok}  # each episode's metrics computed once
+    checkpoints = {fc: next((r.meta["forecaster_checkpoint"] for r in recs if r.meta.get("forecaster_checkpoint")), None)
+                   for fc, recs in by_fc.items()}
+    tj = trajnet_test_table(sorted(by_fc, key=_order), data, checkpoints) if trajnet else SKIPPED
     rows = {}
     for fc, recs in sorted(by_fc.items(), key=lambda kv: _order(kv[0])):
         failures = Counter(r.reason.split(":")[0] if r.reason else "?" for r in recs if not r.ok)
@@ -56,7 +59,7 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
             "episodes": len(recs), "ok": sum(r.ok for r in recs), "failed": sum(not r.ok for r in recs),
             "failure_reasons": dict(failures),
             "failure_examples": sorted({r.reason for r in recs if not r.ok})[:5],
-            "trajnet_test": trajnet_test_scores(fc, data) if trajnet else None,
+            "trajnet_test": tj.scores.get(fc), "trajnet_test_error": tj.errors.get(fc),
             "metrics": {k: vars(v) for k, v in agg.items()},
         }
     metas = [r.meta for r in records]
@@ -70,6 +73,7 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
         "scenes": sorted({m.get("scene_id") for m in metas if m.get("scene_id")}),
         "identical_episodes": _same_scenarios(by_fc),
         "rows": rows,
+        "trajnet_source": tj.line,
     }
     summary["spearman_minade_vs_atfault"] = _spearman(rows)
     summary["paired"] = compare(records, reference, cache=cache)
@@ -112,7 +116,7 @@ def markdown_table(summary: dict) -> str:
     for fc, row in summary["rows"].items():
         m = {k: Aggregate(**v) for k, v in row["metrics"].items()}
         tj = row["trajnet_test"]
-        tj_s = f"{tj['min_ade_px']:.2f} / {tj['min_fde_px']:.2f} (K={tj['k']})" if tj else "–"
+        tj_s = f"{tj['min_ade_px']:.2f} / {tj['min_fde_px']:.2f} (K={tj['k']})" if tj else trajnet_missing(row)
         ep_s = f"{_fmt(m['episode_min_ade_m'].mean, '{:.2f}')} / {_fmt(m['episode_min_fde_m'].mean, '{:.2f}')}"
         cells = [fc, f"{row['ok']}/{row['failed']}", tj_s, ep_s]
         for spec in TABLE_METRICS:
@@ -123,22 +127,30 @@ def markdown_table(summary: dict) -> str:
                  "intervals say nothing about a difference, since every forecaster drives the same episodes; compare "
                  "forecasters with the paired table below. "
                  f"Identical episodes for every forecaster: {summary.get('identical_episodes')}.")
+    if summary.get("trajnet_source"):
+        lines.append(summary["trajnet_source"])
     fails = {fc: r["failure_examples"] for fc, r in summary["rows"].items() if r["failed"]}
     if fails:
         lines.append("Failures: " + "; ".join(f"{fc}: {', '.join(ex)}" for fc, ex in fails.items()))
     return "\n".join(lines)
 
 
+def trajnet_missing(row: dict) -> str:
+    """The TrajNet cell of a row without figures: "–", with the reason when the evaluation failed."""
+    err = row.get("trajnet_test_error")
+    return f"– ({' '.join(err.replace('|', '/').split())})" if err else "–"
+
+
 def _write_csv(path: Path, rows: dict) -> None:
     metrics = sorted(next(iter(rows.values()))["metrics"])
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["forecaster", "episodes", "ok", "failed", "trajnet_min_ade_px", "trajnet_min_fde_px"]
+        w.writerow(["forecaster", "episodes", "ok", "failed", "trajnet_min_ade_px", "trajnet_min_fde_px", "trajnet_error"]
                    + [f"{m}{s}" for m in metrics for s in ("", "_lo", "_hi")])
         for fc, row in rows.items():
             tj = row["trajnet_test"] or {}
-            w.writerow([fc, row["episodes"], row["ok"], row["failed"], tj.get("min_ade_px"), tj.get("min_fde_px")]
-                       + [row["metrics"][m][s] for m in metrics for s in ("mean", "lo", "hi")])
+            w.writerow([fc, row["episodes"], row["ok"], row["failed"], tj.get("min_ade_px"), tj.get("min_fde_px"),
+                        row.get("trajnet_test_error")] + [row["metrics"][m][s] for m in metrics for s in ("mean", "lo", "hi")])
 
 
 def plot_run(run_dir: Path, summary: dict) -> None:

@@ -83,3 +83,70 @@ def test_report_recomputes_ttc_from_the_record_without_simulating(small_run, mon
 
 def test_every_record_names_its_forecaster_checkpoint(small_run):
     assert all(r.meta["forecaster_checkpoint"] for r in read_records(small_run))
+
+
+@pytest.fixture(scope="module")
+def run_with_nan_forecaster(small_run, tmp_path_factory, sdd_root) -> Path:
+    """small_run (static, cv) plus a NaN-returning plug-in forecaster's episodes, with TrajNet data present
+    ($LOOPCAST_SDD, which ``sdd_root`` requires): the plug-in's episodes fail, and so does its TrajNet evaluation
+    (issue 17)."""
+    import shutil
+
+    out = tmp_path_factory.mktemp("nanrun") / "run"
+    shutil.copytree(small_run, out)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("LOOPCAST_CACHE", str(tmp_path_factory.mktemp("cache")))
+        run_sweep_files([str(SCENARIO)], RunOptions(forecasters=("static", "cv", "testbed.models_for_tests:NaNForecaster"),
+                                                    episodes=2, out=str(out), progress=False, print_table=False))
+    return out
+
+
+def test_report_survives_a_forecaster_whose_trajnet_evaluation_fails(run_with_nan_forecaster, sdd_root, tmp_path, monkeypatch):
+    run = run_with_nan_forecaster
+    monkeypatch.setenv("LOOPCAST_CACHE", str(tmp_path / "cache"))
+    for f in ("summary.md", "summary.csv", "summary.json", "index.html"):
+        (run / f).unlink(missing_ok=True)
+    assert main(["report", str(run), "--data", str(sdd_root), "--html"]) == 0
+    nan = "testbed.models_for_tests:NaNForecaster"
+    summary = json.loads((run / "summary.json").read_text())
+    rows = summary["rows"]
+    assert rows[nan]["trajnet_test"] is None and "trajectories contain NaN" in rows[nan]["trajnet_test_error"]
+    for fc in ("static", "cv"):
+        assert rows[fc]["trajnet_test"]["min_ade_px"] > 0 and rows[fc]["trajnet_test_error"] is None
+    md = (run / "summary.md").read_text()
+    nan_row = next(line for line in md.splitlines() if line.startswith(f"| {nan}"))
+    assert "– (ForecasterError: forecaster 'nan': trajectories contain NaN" in nan_row
+    assert "evaluated now" in md and str(tmp_path / "cache") in md
+    with open(run / "summary.csv") as fh:
+        table = {r["forecaster"]: r for r in csv.DictReader(fh)}
+    assert float(table["cv"]["trajnet_min_ade_px"]) > 0 and "NaN" in table[nan]["trajnet_error"]
+    html = (run / "index.html").read_text()
+    assert "trajectories contain NaN" in html and (run / "metrics_by_forecaster.png").is_file()
+    # the second report reads the cache and says so (with the file), the failed row is evaluated again
+    assert main(["report", str(run), "--data", str(sdd_root)]) == 0
+    md = (run / "summary.md").read_text()
+    line = next(x for x in md.splitlines() if x.startswith("TrajNet test figures"))
+    assert "cache" in line and str(tmp_path / "cache") in line and "evaluated now" not in line
+
+
+def test_trajnet_cache_key_follows_the_data_root(small_run, sdd_root, tmp_path, monkeypatch):
+    """The same forecaster on another data root (a different file list) is not served from the first's cache."""
+    from testbed.runs.openloop import trajnet_test_table
+
+    monkeypatch.setenv("LOOPCAST_CACHE", str(tmp_path / "cache"))
+    other = tmp_path / "sdd"
+    other.mkdir()
+    for d in sdd_root.iterdir():
+        (other / d.name).symlink_to(d)
+    (other / "EXTRA.txt").write_text("a new file changes the data root's digest\n")
+    first = trajnet_test_table(["cv"], sdd_root)
+    again = trajnet_test_table(["cv"], sdd_root)
+    moved = trajnet_test_table(["cv"], other)
+    assert "evaluated now" in first.origin["cv"] and again.origin["cv"].startswith("cache")
+    assert "evaluated now" in moved.origin["cv"]
+    assert first.scores["cv"]["data_digest"] != moved.scores["cv"]["data_digest"]
+    assert first.scores["cv"]["min_ade_px"] == pytest.approx(moved.scores["cv"]["min_ade_px"])
+    assert len(list((tmp_path / "cache").rglob("*.json"))) == 2
+    monkeypatch.delenv("LOOPCAST_SDD")
+    none = trajnet_test_table(["cv"], None)
+    assert none.scores == {} and "none (no SDD data root" in none.line
