@@ -150,3 +150,13 @@ def test_trajnet_cache_key_follows_the_data_root(small_run, sdd_root, tmp_path, 
     monkeypatch.delenv("LOOPCAST_SDD")
     none = trajnet_test_table(["cv"], None)
     assert none.scores == {} and "none (no SDD data root" in none.line
+
+
+def test_trajnet_figures_of_another_checkpoint_are_not_shown(sdd_root, tmp_path, monkeypatch):
+    """The run's episodes recorded one checkpoint, the forecaster now loads another: a reason, not figures."""
+    from testbed.runs.openloop import trajnet_test_table
+
+    monkeypatch.setenv("LOOPCAST_CACHE", str(tmp_path / "cache"))
+    t = trajnet_test_table(["static", "cv"], sdd_root, {"static": None, "cv": "0123456789abcdef"})
+    assert "cv" not in t.scores and "the run's episodes used 0123456789abcdef" in t.errors["cv"]
+    assert t.scores["static"]["k"] == 1 and t.origin["cv"] == "failed" and "failed (reason in its row): cv" in t.line
