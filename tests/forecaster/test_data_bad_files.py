@@ -138,13 +138,11 @@ def test_damaged_csv_newer_than_npz_is_reported_not_hidden(root):
         load_split("test", root)
 
 
-def test_empty_annotations_is_an_error_naming_the_file(tmp_path):
+@pytest.mark.parametrize("text", ["", "\n  \n"], ids=["empty", "blank-lines"])
+def test_empty_annotations_is_an_error_naming_the_file(tmp_path, text):
     p = tmp_path / "annotations.txt"
-    p.write_text("")
+    p.write_text(text)
     with pytest.raises(AnnotationFormatError, match=rf"{re.escape(str(p))}: no boxes \(empty file\)"):
-        read_annotations(p)
-    p.write_text("\n  \n")
-    with pytest.raises(AnnotationFormatError, match=rf"{re.escape(str(p))}: no boxes"):
         read_annotations(p)
 
 
