@@ -53,10 +53,11 @@ def trajnet_test_table(names: list[str], data: str | Path | None = None,
 
     try:
         root = resolve_data_root(data)
-        split = _split_digest(root)
+        split_digest = _split_digest(root)
     except (DataRootError, FileNotFoundError) as exc:
         return TrajnetTable(line=f"TrajNet test figures: none (no SDD data root or TrajNet test split: {exc}).")
     digest = data_digest(root)
+    data_key = hashlib.sha256(f"{digest}/{split_digest}".encode()).hexdigest()[:16]
     scores: dict[str, dict] = {}
     errors: dict[str, str] = {}
     origin: dict[str, str] = {}
@@ -64,14 +65,14 @@ def trajnet_test_table(names: list[str], data: str | Path | None = None,
     for name in names:
         try:
             cid = _checkpoint(name, (checkpoints or {}).get(name))
-            path = cache_dir() / f"{_safe(name)}_{cid}_{hashlib.sha256(f'{digest}/{split}'.encode()).hexdigest()[:16]}.json"
+            path = cache_dir() / f"{_safe(name)}_{cid}_{data_key}.json"
             cached = _read_cache(path)
             if cached is not None:
                 scores[name], origin[name] = cached, f"cache {path}"
                 continue
             if samples is None:
                 samples = load_split("test", root)
-            scores[name] = _evaluate(name, samples, root, cid, digest, split, path)
+            scores[name] = _evaluate(name, samples, root, cid, digest, split_digest, path)
             origin[name] = f"evaluated now (cached to {path})"
         except Exception as exc:  # noqa: BLE001 - one forecaster's failure leaves every other row intact
             errors[name], origin[name] = f"{type(exc).__name__}: {exc}", "failed"
