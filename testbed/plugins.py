@@ -12,7 +12,7 @@ from typing import Any
 
 from forecaster.api import Forecaster
 from forecaster.constants import BENCHMARK_K
-from forecaster.registry import available_forecasters, checkpoint_id, load_forecaster
+from forecaster.registry import check_spec, checkpoint_id, load_forecaster
 from testbed.control import CONTROLLERS, Controller, load_controller
 
 _CACHE: dict[tuple, Any] = {}
@@ -41,10 +41,8 @@ def forecaster_checkpoint(spec: str) -> str:
 
 def check_names(forecasters: list[str], controllers: list[str] | None = None) -> None:
     """Unknown names fail before anything runs, listing the valid ones."""
-    known = available_forecasters()
     for n in forecasters:
-        if n not in known and ":" not in n:
-            raise ValueError(f"unknown forecaster {n!r}; registered: {', '.join(known)} (or package.module:ClassName)")
+        check_spec(n)
     for c in controllers or []:
         if c not in CONTROLLERS and ":" not in c:
             raise ValueError(f"unknown controller {c!r}; registered: {', '.join(sorted(CONTROLLERS))} (or package.module:ClassName)")

@@ -13,7 +13,7 @@ from testbed.control import load_controller
 def test_unknown_forecaster_lists_the_valid_names():
     with pytest.raises(ValueError, match=r"unknown forecaster 'nope'.*cv-noise.*oracle.*static"):
         load_forecaster("nope")
-    with pytest.raises(ValueError, match=r"unknown forecaster 'nope'; registered: .*cv"):
+    with pytest.raises(ValueError, match=r"unknown forecaster 'nope'; registered names: .*cv"):
         plugins.check_names(["nope"])
 
 
