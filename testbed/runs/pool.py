@@ -78,21 +78,25 @@ def run_in_processes(tasks: Sequence, fn: Callable, args: Callable[[Any], tuple]
         child.close()
         return _Worker(proc, parent)
 
+    def dispatch() -> None:
+        while queue and not stop.requested:
+            idle = next((w for w in pool if w.job is None), None)
+            if idle is None and len(pool) < workers:
+                idle = start()
+                pool.append(idle)
+            if idle is None:
+                return
+            idle.job = queue.popleft()
+            idle.conn.send(args(idle.job))
+
     try:
         while True:
-            while queue and not stop.requested:
-                idle = next((w for w in pool if w.job is None), None)
-                if idle is None and len(pool) < workers:
-                    idle = start()
-                    pool.append(idle)
-                if idle is None:
-                    break
-                idle.job = queue.popleft()
-                idle.conn.send(args(idle.job))
+            dispatch()
             busy = [w for w in pool if w.job is not None]
             if not busy:
                 return finished
             ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy]))
+            ended = []
             for w in busy:
                 if w.conn not in ready and w.process.sentinel not in ready:
                     continue
@@ -100,13 +104,13 @@ def run_in_processes(tasks: Sequence, fn: Callable, args: Callable[[Any], tuple]
                 out = _receive(w)
                 if out is None:  # died while running: fail this task, replace the worker
                     w.process.join(JOIN_TIMEOUT_S)
-                    on_failure(task, f"worker died: {death_reason(w.process.exitcode)}")
+                    out = ("died", f"worker died: {death_reason(w.process.exitcode)}")
                     pool.remove(w)
                     w.conn.close()
-                elif out[0] == "ok":
-                    on_result(task, out[1])
-                else:
-                    on_failure(task, out[1])
+                ended.append((task, out))
+            dispatch()  # idle workers start their next episode before this process saves the last ones
+            for task, (status, value) in ended:
+                (on_result if status == "ok" else on_failure)(task, value)
                 finished += 1
     finally:
         _shut_down(pool)
