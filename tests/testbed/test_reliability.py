@@ -72,6 +72,14 @@ def _wait_for(out, n, proc, timeout=240):
     assert proc.poll() is None, f"the run ended before {n} episodes were saved"
 
 
+def _start_and_wait_for_one(out, workers):
+    """``testbed run`` in its own process group, returned once its first episode is saved."""
+    proc = subprocess.Popen(_cmd(out, workers), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    _wait_for(out, 1, proc)
+    return proc
+
+
 def _children(pid):
     """Worker processes of ``pid`` (Linux /proc), without multiprocessing's resource tracker."""
     kids = []
@@ -86,9 +94,7 @@ def _children(pid):
 @pytest.mark.parametrize("workers", [1, 2])
 def test_ctrl_c_saves_whole_episodes_then_resume_matches_an_uninterrupted_run(tmp_path, reference, workers):
     out = tmp_path / "run"
-    proc = subprocess.Popen(_cmd(out, workers), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    _wait_for(out, 1, proc)
+    proc = _start_and_wait_for_one(out, workers)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the whole process group
     _, err = proc.communicate(timeout=240)
     assert proc.returncode == 130, err
@@ -105,9 +111,7 @@ def test_ctrl_c_saves_whole_episodes_then_resume_matches_an_uninterrupted_run(tm
 
 def test_second_ctrl_c_stops_at_once_and_records_nothing_half_run(tmp_path, reference):
     out = tmp_path / "run"
-    proc = subprocess.Popen(_cmd(out, 1), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    _wait_for(out, 1, proc)
+    proc = _start_and_wait_for_one(out, 1)
     time.sleep(0.3)  # into the next episode (an MPC episode here takes seconds)
     n = len(_lines(out))
     os.killpg(proc.pid, signal.SIGTERM)
@@ -123,9 +127,7 @@ def test_second_ctrl_c_stops_at_once_and_records_nothing_half_run(tmp_path, refe
 
 def test_a_killed_worker_fails_only_its_episode_and_retry_failed_reruns_it(tmp_path, reference):
     out = tmp_path / "run"
-    proc = subprocess.Popen(_cmd(out, 2), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    _wait_for(out, 1, proc)
+    proc = _start_and_wait_for_one(out, 2)
     workers = _children(proc.pid)
     assert len(workers) == 2, workers
     os.kill(workers[0], signal.SIGKILL)
@@ -137,7 +139,6 @@ def test_a_killed_worker_fails_only_its_episode_and_retry_failed_reruns_it(tmp_p
     if failed:  # (the kill can land between two episodes: then nothing failed, and that is right too)
         assert "worker died: killed by SIGKILL" in failed[0]["reason"]
     again = subprocess.run(_cmd(out, 2), capture_output=True, text=True, timeout=300)
-    assert f"{EPISODES - len(failed) - len(failed)} run now" not in again.stderr or not failed
     assert "(0 run now" in again.stderr  # failed episodes are kept until asked
     retry = subprocess.run(_cmd(out, 2, extra=("--retry-failed",)), capture_output=True, text=True, timeout=300)
     assert f"({len(failed)} run now" in retry.stderr, retry.stderr
