@@ -16,6 +16,11 @@ class DataRootError(FileNotFoundError):
     """The SDD root is missing or lacks a file; the message says where and what."""
 
 
+def cache_root() -> Path:
+    """Where derived files are cached (``$LOOPCAST_CACHE``, default ``~/.cache/loopcast``); never the repo."""
+    return Path(os.environ.get("LOOPCAST_CACHE", Path.home() / ".cache" / "loopcast"))
+
+
 def resolve_data_root(data: str | os.PathLike | None = None) -> Path:
     """Return the SDD root from the argument, else ``$LOOPCAST_SDD``; one clear error if neither works."""
     if data is not None:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,7 +19,9 @@ from forecaster.data.root import DataRootError, resolve_data_root
 
 
 def cache_dir() -> Path:
-    return Path(os.environ.get("LOOPCAST_CACHE", Path.home() / ".cache" / "loopcast")) / "trajnet_eval"
+    from forecaster.data.root import cache_root
+
+    return cache_root() / "trajnet_eval"
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,9 @@ CHANNELS = ("b", "g", "r", "walkable", "ynet", "inside")
 
 
 def cache_dir() -> Path:
-    d = Path(os.environ.get("LOOPCAST_CACHE", Path.home() / ".cache" / "loopcast")) / "p2t"
+    from forecaster.data.root import cache_root
+
+    d = cache_root() / "p2t"
     d.mkdir(parents=True, exist_ok=True)
     return d
 
