@@ -9,6 +9,8 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from testbed.options import flag_float, flag_int
+
 
 @dataclass(frozen=True)
 class RunOptions:
@@ -155,36 +157,6 @@ def _html(out_dir: Path, summary: dict, data, videos: int, codec: str) -> Path:
     from testbed.runs.html_report import write_html_report
 
     return write_html_report(out_dir, summary, data, videos, codec)
-
-
-def flag_int(low: int):
-    """An argparse type: an integer >= ``low`` (argparse names the flag in its error)."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {value}")
-        return value
-    return parse
-
-
-def flag_float(low: float, open_low: bool = False):
-    """An argparse type: a finite number >= ``low`` (> ``low`` with ``open_low``); nan and inf are refused."""
-    import math
-
-    want = f"{'>' if open_low else '>='} {low:g}"
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number {want}, got {text!r}") from None
-        if not math.isfinite(value) or value < low or (open_low and value == low):
-            raise argparse.ArgumentTypeError(f"expected a finite number {want}, got {text!r}")
-        return value
-    return parse
 
 
 def _options(args: argparse.Namespace, **extra) -> RunOptions:

@@ -1,8 +1,9 @@
 """Validation shared by every options dataclass (robot limits, crowd, controllers): one error format
-naming the class, the field, the value and what was expected."""
+naming the class, the field, the value and what was expected; and the CLI's numeric flag types."""
 
 from __future__ import annotations
 
+import argparse
 import math
 from dataclasses import fields
 from typing import Any, TypeVar
@@ -34,3 +35,31 @@ def from_options(cls: type[T], options: dict[str, Any], label: str) -> T:
     if unknown:
         raise ValueError(f"unknown {label} option(s) {unknown}; valid options: {valid}")
     return cls(**options)
+
+
+def flag_int(low: int):
+    """An argparse type: an integer >= ``low`` (argparse names the flag in its error)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {value}")
+        return value
+    return parse
+
+
+def flag_float(low: float, open_low: bool = False):
+    """An argparse type: a finite number >= ``low`` (> ``low`` with ``open_low``); nan and inf are refused."""
+    want = f"{'>' if open_low else '>='} {low:g}"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number {want}, got {text!r}") from None
+        if not math.isfinite(value) or value < low or (open_low and value == low):
+            raise argparse.ArgumentTypeError(f"expected a finite number {want}, got {text!r}")
+        return value
+    return parse
