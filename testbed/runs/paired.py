@@ -11,7 +11,11 @@ the forecaster part removed: same scenario file, scenario, controller and seed):
   paired difference over the episodes where both are defined, with a paired bootstrap 95 % CI;
 * the smallest at-fault difference the run could detect at 80 % power (α = 0.05, two-sided), given the
   observed discordance: Connor's (1987) normal approximation of McNemar's test,
-  n = (z_{α/2}·√ψ + z_β·√(ψ − δ²))² / δ² with ψ the discordant share, solved for δ (``scipy.optimize.brentq``).
+  n = (z_{α/2}·√ψ + z_β·√(ψ − δ²))² / δ² with ψ the discordant share, solved for δ (``scipy.optimize.brentq``);
+* ``by_scene``: Δ at-fault per scene, with the number of distinct start windows there, and an exact sign test
+  over the scenes whose Δ is not 0. The episode-level tests treat episodes as independent, but episodes of one
+  short recording share its crowd (SDD clips of 17-19 s give one or two start windows, so 125 episodes there
+  are 125 start/goal pairs in the same crowd); a difference that holds scene by scene does not rest on that.
 
 Differences are forecaster minus reference: a negative Δ at-fault means fewer at-fault collisions.
 """
@@ -143,6 +147,7 @@ def compare(records: list[EpisodeRecord], reference: str = DEFAULT_REFERENCE, se
             cache: dict[str, dict[str, float]] | None = None) -> dict:
     """The summary.json ``paired`` block: one entry per forecaster (see the module docstring)."""
     rates = [n for n in paired_metrics() if METRICS[n].rate]
+    windows = {pair_key(r): (r.meta.get("scene_id", "?"), r.meta.get("scenario", {}).get("start_s")) for r in records}
     pairs = []
     for pv in paired_values(records, reference, cache=cache):
         metrics = {}
@@ -158,7 +163,8 @@ def compare(records: list[EpisodeRecord], reference: str = DEFAULT_REFERENCE, se
             metrics[name] = entry
         head = metrics[HEADLINE]
         pairs.append({"forecaster": pv.forecaster, "reference": reference, "n": len(pv.keys), "metrics": metrics,
-                      "mdd_at_fault": min_detectable_difference(len(pv.keys), sum(head["discordant"]))})
+                      "mdd_at_fault": min_detectable_difference(len(pv.keys), sum(head["discordant"])),
+                      "by_scene": by_scene(pv, windows)})
     for name in rates:
         adjusted = holm([p["metrics"][name]["p"] for p in pairs])
         for p, a in zip(pairs, adjusted):
@@ -167,6 +173,26 @@ def compare(records: list[EpisodeRecord], reference: str = DEFAULT_REFERENCE, se
         p["separated"] = bool(p["metrics"][HEADLINE]["p_holm"] is not None and p["metrics"][HEADLINE]["p_holm"] < ALPHA)
         p["verdict"] = verdict(p)
     return {"reference": reference, "alpha": ALPHA, "power": POWER, "headline": HEADLINE, "pairs": pairs}
+
+
+def by_scene(pv: PairedValues, windows: dict[str, tuple[str, float | None]]) -> dict:
+    """Δ at-fault per scene (n, Δ, discordant b/c, distinct start windows) and the exact sign test over the
+    scenes with Δ ≠ 0 (``scipy.stats.binomtest``): ``{"scenes": {...}, "lower": L, "higher": H, "sign_p": p}``."""
+    x, y = pv.mine[HEADLINE], pv.ref[HEADLINE]
+    groups: dict[str, list[int]] = defaultdict(list)
+    for i, k in enumerate(pv.keys):
+        if np.isfinite(x[i]) and np.isfinite(y[i]):
+            groups[windows.get(k, ("?", None))[0]].append(i)
+    scenes = {}
+    for scene, idx in sorted(groups.items()):
+        xs, ys = x[idx], y[idx]
+        starts = {windows[pv.keys[i]][1] for i in idx if pv.keys[i] in windows}
+        scenes[scene] = {"n": len(idx), "diff": float(np.mean(xs - ys)), "discordant": [int(((xs > 0) & (ys == 0)).sum()),
+                         int(((xs == 0) & (ys > 0)).sum())], "start_windows": len(starts)}
+    lower = sum(v["diff"] < 0 for v in scenes.values())
+    higher = sum(v["diff"] > 0 for v in scenes.values())
+    p = float(stats.binomtest(lower, lower + higher, 0.5).pvalue) if lower + higher else None
+    return {"scenes": scenes, "lower": lower, "higher": higher, "sign_p": p}
 
 
 def verdict(pair: dict) -> str:

@@ -57,7 +57,30 @@ def paired_markdown(summary: dict) -> str:
                   "exact McNemar p, Holm-corrected across forecasters). Min detectable Δ: the smallest at-fault "
                   "difference detectable at 80% power (α = 0.05) with the observed discordance (Connor 1987).", ""]
         lines += [f"* {p['verdict']}" for p in paired["pairs"]]
+        lines += ["", scene_markdown(paired)]
     lines += ["", encounter_markdown(summary)]
+    return "\n".join(lines)
+
+
+def scene_markdown(paired: dict) -> str:
+    """Δ at-fault scene by scene (episodes of one short recording share its crowd) and the sign test over scenes."""
+    pairs = [p for p in paired["pairs"] if p.get("by_scene")]
+    if not pairs:
+        return ""
+    scenes = sorted({s for p in pairs for s in p["by_scene"]["scenes"]})
+    ref = paired["reference"]
+    head = ["scene", "start windows"] + [f"{p['forecaster']} − {ref}: Δ at-fault (b/c, n)" for p in pairs]
+    lines = ["#### Scene by scene", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for sc in scenes:
+        cells = [sc, str(max(p["by_scene"]["scenes"].get(sc, {}).get("start_windows", 0) for p in pairs))]
+        for p in pairs:
+            v = p["by_scene"]["scenes"].get(sc)
+            cells.append(f"{v['diff']:+.3f} ({v['discordant'][0]}/{v['discordant'][1]}, {v['n']})" if v else "–")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Sign test over scenes (exact binomial, scenes with Δ ≠ 0): " + "; ".join(
+        f"{p['forecaster']}: lower in {p['by_scene']['lower']}, higher in {p['by_scene']['higher']} "
+        f"(p {_p(p['by_scene']['sign_p'])})" for p in pairs) + ". Start windows: distinct start times placed on the "
+        "scene; where they are few, its episodes share one crowd and count as one situation more than as many."]
     return "\n".join(lines)
 
 

@@ -84,3 +84,20 @@ def test_compare_pairs_by_key_and_reports_the_schema():
     assert not o["separated"] and "not separated" in o["verdict"]  # Holm p = 0.065 * 1 or 2 > 0.05
     assert set(o) >= {"forecaster", "reference", "n", "metrics", "separated", "verdict", "mdd_at_fault"}
     assert compare(recs, "p2t")["pairs"] == []  # the reference is not in the run
+
+
+def test_by_scene_counts_windows_and_the_sign_test_matches_scipy():
+    """Three scenes: oracle lower in two, equal in one; the sign test is binomtest(2, 2) over the two."""
+    def rec(i, fc, fault, scene, start):
+        r = _record(i, fc, fault)
+        return EpisodeRecord(**{**r.__dict__, "meta": {"forecaster": fc, "scene_id": scene, "scenario": {"start_s": start}}})
+    recs = []
+    for i in range(12):
+        scene = ("a", "b", "c")[i % 3]
+        start = 0.0 if scene != "c" else float(i)  # a and b: one start window each; c: four
+        recs += [rec(i, "cv", scene != "c", scene, start), rec(i, "oracle", False, scene, start)]
+    out = {p["forecaster"]: p for p in compare(recs, "cv")["pairs"]}["oracle"]["by_scene"]
+    assert out["scenes"]["a"] == {"n": 4, "diff": -1.0, "discordant": [0, 4], "start_windows": 1}
+    assert out["scenes"]["c"]["diff"] == 0.0 and out["scenes"]["c"]["start_windows"] == 4
+    assert (out["lower"], out["higher"]) == (2, 0)
+    assert out["sign_p"] == pytest.approx(stats.binomtest(2, 2, 0.5).pvalue) == pytest.approx(0.5)
