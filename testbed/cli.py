@@ -213,6 +213,16 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_audit(args: argparse.Namespace) -> int:
+    from testbed.runs.audit import audit_run
+
+    out = audit_run(args.run_dir, args.forecaster)
+    for c in out.pop("contacts"):
+        print(json.dumps(c))
+    print(json.dumps(out))
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from testbed.bench import run_bench
 
@@ -298,6 +308,14 @@ def _add_report(sub) -> None:
     sp.set_defaults(fn=_cmd_report)
 
 
+def _add_audit(sub) -> None:
+    sp = sub.add_parser("audit", help="every at-fault contact of one forecaster in a run folder, contact by contact "
+                                      "(forensics + sub-sample excursion), one JSON line each, then totals")
+    sp.add_argument("run_dir")
+    sp.add_argument("--forecaster", default="oracle")
+    sp.set_defaults(fn=_cmd_audit)
+
+
 def _add_bench(sub) -> None:
     sp = sub.add_parser("bench", help="performance figures as one JSON line")
     for part in ("sim-only", "mpc", "episodes", "sweep"):
@@ -319,7 +337,7 @@ def _add_render(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="testbed", description="Closed-loop robot navigation among SDD crowds.")
     sub = p.add_subparsers(dest="cmd", required=True)
-    for add in (_add_run, _add_sweep, _add_report, _add_bench, _add_render):
+    for add in (_add_run, _add_sweep, _add_report, _add_audit, _add_bench, _add_render):
         add(sub)
     return p
 
