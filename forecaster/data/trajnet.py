@@ -143,11 +143,7 @@ def read_trajnet_csv(path: str | Path, root: Path | None = None) -> TrajnetSampl
     rows, lines = _csv_rows(path)
     cols = list(zip(*rows))
     meta, track, frame = (_int_column(path, rows, lines, cols, j) for j in (0, 2, 3))
-    try:
-        xy = np.stack([np.array(cols[4], dtype=np.float64), np.array(cols[5], dtype=np.float64)], axis=1)
-    except ValueError:
-        i = next(i for i, r in enumerate(rows) if not _is_float(r[4]) or not _is_float(r[5]))
-        raise TrajnetFormatError(f"{path}: line {lines[i]}: non-numeric field in {rows[i]}") from None
+    xy = np.stack([_float_column(path, rows, lines, cols, j) for j in (4, 5)], axis=1)
     if not np.all(np.isfinite(xy)):
         i = int(np.nonzero(~np.isfinite(xy).all(axis=1))[0][0])
         raise TrajnetFormatError(f"{path}: line {lines[i]}: x,y must be finite, got {rows[i][4:]}")
@@ -187,13 +183,18 @@ def _is_float(text: str) -> bool:
         return False
 
 
-def _int_column(path: Path, rows: list[list[str]], lines: list[int], cols: list[tuple[str, ...]], j: int) -> np.ndarray:
-    """Column ``j`` as int64; an error names the line, the column and the value when one is not an integer."""
+def _float_column(path: Path, rows: list[list[str]], lines: list[int], cols: list[tuple[str, ...]], j: int) -> np.ndarray:
+    """Column ``j`` as float64; an error names the line and the row when a field is not a number."""
     try:
-        v = np.array(cols[j], dtype=np.float64)
+        return np.array(cols[j], dtype=np.float64)
     except ValueError:
         i = next(i for i, r in enumerate(rows) if not _is_float(r[j]))
         raise TrajnetFormatError(f"{path}: line {lines[i]}: non-numeric field in {rows[i]}") from None
+
+
+def _int_column(path: Path, rows: list[list[str]], lines: list[int], cols: list[tuple[str, ...]], j: int) -> np.ndarray:
+    """Column ``j`` as int64; an error names the line, the column and the value when one is not an integer."""
+    v = _float_column(path, rows, lines, cols, j)
     bad = np.nonzero(~np.isfinite(v) | (v != np.round(v)))[0]
     if bad.size:
         i = int(bad[0])
