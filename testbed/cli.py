@@ -162,7 +162,7 @@ def _html(out_dir: Path, summary: dict, data, videos: int, codec: str) -> Path:
 def _options(args: argparse.Namespace, **extra) -> RunOptions:
     from testbed.runs.sweep import usable_cpus
 
-    workers = args.workers if args.workers is not None else (usable_cpus() if args.engine == "local" else 1)
+    workers = args.workers if args.workers is not None else usable_cpus()
     return RunOptions(forecasters=tuple(args.forecaster) if args.forecaster else None, out=args.out, workers=workers,
                       data=args.data, episodes=args.episodes, scenes=tuple(args.scene) if args.scene else None,
                       video=args.video, html=not args.no_html, videos=args.videos, video_codec=args.video_codec,
