@@ -35,8 +35,12 @@ def controller(spec: str, options: tuple[tuple[str, Any], ...] = ()) -> Controll
 
 
 def forecaster_checkpoint(spec: str) -> str:
-    """The checkpoint id recorded with every episode of this forecaster."""
-    return checkpoint_id(forecaster(spec))
+    """The checkpoint id recorded with every episode of this forecaster: computed once per process, like the
+    instance it describes (it hashes the weight files, and a sweep asks for it once per episode)."""
+    key = ("checkpoint", spec)
+    if key not in _CACHE:
+        _CACHE[key] = checkpoint_id(forecaster(spec))
+    return _CACHE[key]
 
 
 def check_names(forecasters: list[str], controllers: list[str] | None = None) -> None:
