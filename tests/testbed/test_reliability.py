@@ -192,6 +192,13 @@ def test_latency_fixed_needs_its_delay_and_the_delay_reaches_the_loop(tmp_path, 
     from testbed.cli import RunOptions, _loop_config
 
     assert _loop_config(RunOptions(latency="fixed", latency_s=0.4)).fixed_latency_s == 0.4
+    # and the loop uses it: each forecast reaches the controller 4 steps (0.4 s) after it was issued
+    from testbed.runs.record import load_arrays
+
+    run_sweep(_tasks(1, "straight", config=_loop_config(RunOptions(latency="fixed", latency_s=0.4))), tmp_path / "fixed",
+              progress=False)
+    arrays = load_arrays(read_records(tmp_path / "fixed")[0])
+    assert len(arrays["fc_step"]) > 5 and set(arrays["fc_available_step"] - arrays["fc_step"]) == {4}
 
 
 def test_too_many_workers_are_capped_with_a_warning(tmp_path):
