@@ -37,10 +37,10 @@ def run_lock(run_dir: Path, force: bool = False) -> Iterator[Path]:
                 pid = int(path.read_text().strip() or "0")
             except (OSError, ValueError):
                 pid = 0
-            if pid > 0 and _alive(pid) and not force:
+            alive = pid > 0 and _alive(pid)
+            if alive and not force:
                 raise RunFolderBusy(f"{run_dir} is in use by another run (pid {pid}, see {path}); wait for it, "
                                     f"give another --out, or --force") from None
-            alive = pid > 0 and _alive(pid)
             warnings.warn(f"{path}: taking over the lock of " + (f"the live run pid {pid} (--force): both now run the same "
                           f"episodes" if alive else f"a run that is no longer running (pid {pid})"), stacklevel=3)
             path.unlink(missing_ok=True)
