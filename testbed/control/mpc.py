@@ -42,7 +42,7 @@ from testbed.control.base import ControlObservation, ControllerStats, Forecast
 from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
-from testbed.control.safety import SafetyFilter
+from testbed.control.safety import AgentTracker, SafetyFilter
 from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots
 from testbed.scenario.spec import RobotLimits
 
@@ -69,7 +69,9 @@ class MPCController(PathTracking):
         self.limits = RobotLimits()
         self.dt_s = 0.1
         self._init_path_tracking()
-        self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s, enabled=o.safety_filter)
+        self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s,
+                                   unknown_speed_mps=o.safety_unknown_speed_mps, enabled=o.safety_filter)
+        self._tracker = AgentTracker()
         self._reset_state()
 
     # ---------------------------------------------------------------- episode
@@ -98,7 +100,7 @@ class MPCController(PathTracking):
         return self._problem
 
     def _reset_state(self) -> None:
-
+        self._tracker.reset()
         self._prev: np.ndarray | None = None  # last successful solution (world frame), decision vector
         self._cold_next = False  # after a failed solve, the next one starts from a cold guess
         self._prev_time = 0.0
@@ -154,7 +156,8 @@ class MPCController(PathTracking):
         """The MPC's command, checked by the passive-safety filter (an override counts as a fallback step)."""
         braked = self._stats["fallbacks"]
         command = self._solve_step(observation, forecast)
-        command, override = self.safety.filter(command, observation, forecast, self.limits, self.dt_s)
+        command, override = self.safety.filter(command, observation, forecast, self.limits, self.dt_s,
+                                               *self._tracker.update(observation, self.dt_s))
         self._stats["safety_overrides"] += bool(override)
         self._stats["fallback_steps"] += bool(override) or self._stats["fallbacks"] > braked
         return command

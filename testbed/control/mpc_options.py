@@ -49,6 +49,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "min_slack_weight": _range(0.0, 1.0, True),
     "safety_probability_floor": _range(0.0, 1.0),
     "safety_horizon_s": _range(0.1, 10.0),
+    "safety_unknown_speed_mps": _range(0.0, 20.0),
 }
 
 
@@ -101,6 +102,8 @@ class MPCOptions:
         safety_filter: check every command with the passive-safety filter (testbed.control.safety):
             after it the robot must still be able to brake clear of every mode with probability >=
             ``safety_probability_floor`` over ``safety_horizon_s``, else an evasive manoeuvre is sent.
+        safety_unknown_speed_mps: the speed the filter assumes, straight at the robot, for an agent in the
+            step it is first seen (its velocity is not yet known); 0 treats it as standing still.
     """
 
     horizon_steps: int = 16
@@ -137,6 +140,7 @@ class MPCOptions:
     safety_filter: bool = SafetyFilter.enabled
     safety_probability_floor: float = SafetyFilter.probability_floor
     safety_horizon_s: float = SafetyFilter.horizon_s
+    safety_unknown_speed_mps: float = SafetyFilter.unknown_speed_mps
 
     def __post_init__(self) -> None:
         for name in ("horizon_steps", "max_agents", "max_modes", "static_slots", "max_iter"):

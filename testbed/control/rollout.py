@@ -46,13 +46,15 @@ def rollout(start: np.ndarray, v_cmd: np.ndarray, w_cmd: np.ndarray, limits: Rob
 
 
 def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray, dt_s: float,
-                    while_overlapping: bool = False) -> np.ndarray:
+                    while_overlapping: bool = False, any_direction: np.ndarray | None = None) -> np.ndarray:
     """bool [C]: whether robot path c [C, T+1, 5] has an at-fault contact onset with any partner
     [P, T+1, 2] (NaN = unknown at that step; reach_m [P] = robot + partner radius). An overlap already
     present at step 0 is an onset there (the forensics' view: the partner appeared on the robot).
 
     ``while_overlapping``: stricter, for the safety filter: every step inside the reach counts, not only
-    the onsets, so the robot may not keep moving towards an agent it is already (nearly) touching."""
+    the onsets, so the robot may not keep moving towards an agent it is already (nearly) touching.
+    ``any_direction`` (bool [P]): partners whose motion is unknown (the safety filter's stand-ins for a
+    just-seen agent); any overlap while the robot moves counts, whichever way it moves."""
     partners = np.asarray(partners, float)
     if partners.size == 0:
         return np.zeros(len(paths), bool)
@@ -65,5 +67,7 @@ def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray
     vel[:, 1:] = np.diff(paths[:, :, :2], axis=1) / dt_s
     vel[:, 0] = paths[:, 0, 3:4] * np.stack([np.cos(paths[:, 0, 2]), np.sin(paths[:, 0, 2])], axis=1)
     towards = np.einsum("ctd,cptd->cpt", vel, np.nan_to_num(rel)) > 0
+    if any_direction is not None:
+        towards |= np.asarray(any_direction, bool)[None, :, None]
     moving = (np.abs(paths[:, :, 3]) > AT_FAULT_SPEED_MPS)[:, None, :]
     return (onset & towards & moving).any(axis=(1, 2))

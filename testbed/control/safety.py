@@ -3,7 +3,9 @@
 Fraichard's passive safety: a robot is safe if, whatever it does next, it can still come to rest
 before any collision; a contact it suffers at rest is the other party's. The filter checks the
 controller's command against the forecast modes whose probability is at least ``probability_floor``
-(and, for observed agents without a forecast, their current position held):
+and against the observed agents that have no forecast yet (an agent that appeared since the last
+forecast): at their observed velocity, or, in the step they are first seen and their velocity is not
+yet known, moving at ``unknown_speed_mps`` in any of 8 directions:
 
 1. roll the robot out (``testbed.control.rollout``, the world's model) over ``horizon_s``: the
    command for one step, then braking at the limit with the command's turn rate held;
@@ -27,7 +29,10 @@ from testbed.control.base import ControlObservation, Forecast
 from testbed.control.rollout import at_fault_onsets, rollout
 from testbed.scenario.spec import RobotLimits
 
-__all__ = ["SafetyFilter", "evasive_manoeuvres"]
+__all__ = ["AgentTracker", "SafetyFilter", "evasive_manoeuvres"]
+
+# an agent whose velocity is unknown may come from any side: 8 headings stand for its reachable disc
+GHOST_DIRECTIONS = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], axis=1)
 
 
 def evasive_manoeuvres(limits: RobotLimits, v0: float) -> list[tuple[str, float, float]]:
@@ -35,6 +40,55 @@ def evasive_manoeuvres(limits: RobotLimits, v0: float) -> list[tuple[str, float,
     speeds = {"brake": max(limits.v_min_mps, 0.0), "hold": v0, "full": limits.v_max_mps}
     return [(f"{s}/turn{f:+.1f}", speeds[s], f * limits.omega_max_radps)
             for s in ("brake", "hold", "full") for f in (0.0, 0.5, -0.5, 1.0, -1.0)]
+
+
+class AgentTracker:
+    """What a controller learns from the observations themselves (0.1 s apart), per agent id.
+
+    * **First sight.** In the step an agent appears the world cannot give its velocity (there is no
+      previous position; it reports 0), and a biker appearing 3 m away at 4.5 m/s can only be avoided by
+      braking in that very step (quad_0 in the 1000-episode headline). Agents present at the episode's
+      first step count as known: their velocity comes from the logged history.
+    * **Jitter.** The largest second difference |p(k) − 2 p(k−1) + p(k−2)| of the agent's observed
+      positions over the last ``window_s``: ~0.01 m for a walker, 0.4-1.4 m for a hand-drawn car box
+      that jumps towards the robot and back between two 0.4 s forecast samples (nexus_5). No forecast
+      at 0.4 s can show such a jump, so the safety filter keeps that much more distance from the agent.
+      It says how noisy the agent's track is, not where it goes, so it does not lend a forecaster the
+      observed velocity."""
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self.window_s = window_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._started = False
+        self._track: dict[int, tuple[float, np.ndarray, np.ndarray | None]] = {}  # id -> (t, p(k-1), p(k-2))
+        self._jumps: dict[int, list[tuple[float, float]]] = {}  # id -> [(t, second difference m)]
+
+    def update(self, observation: ControlObservation, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(first_sight bool [M], jitter_m float [M]) for the observation's slots; call once per step."""
+        pos = np.asarray(observation.agent_positions, float).reshape(-1, 2)
+        first, jitter = np.zeros(len(pos), bool), np.zeros(len(pos))
+        if observation.agent_ids is None:
+            return first, jitter
+        now = float(observation.time_s)
+        for i, a in enumerate(np.asarray(observation.agent_ids, int).tolist()):
+            if a < 0 or not np.isfinite(pos[i]).all():
+                continue
+            last = self._track.get(a)
+            first[i] = self._started and last is None
+            if last is not None and abs(now - last[0] - dt_s) < 0.5 * dt_s and last[2] is not None:
+                jumps = self._jumps.setdefault(a, [])
+                jumps.append((now, float(np.linalg.norm(pos[i] - 2 * last[1] + last[2]))))
+                self._jumps[a] = jumps = [j for j in jumps if j[0] > now - self.window_s]
+                jitter[i] = max(d for _, d in jumps)
+            elif a in self._jumps:
+                self._jumps[a] = [j for j in self._jumps[a] if j[0] > now - self.window_s]
+                jitter[i] = max((d for _, d in self._jumps[a]), default=0.0)
+            consecutive = last is not None and abs(now - last[0] - dt_s) < 0.5 * dt_s
+            self._track[a] = (now, pos[i].copy(), last[1] if consecutive else None)
+        self._started = True
+        return first, jitter
 
 
 @dataclass(frozen=True)
@@ -45,21 +99,34 @@ class SafetyFilter:
     Each agent's reach also grows by its speed × ``forecast.dt_s / 4`` (at most ``max_speed_margin_m``):
     forecasts are 0.4 s samples, interpolated linearly, and an agent that jitters or swerves between
     two samples (the nexus_5 cars' annotations jump 0.3-0.7 m per 0.1 s) is elsewhere in between.
-    The speed is the larger of the observed one and the fastest step of its modes."""
+    The speed is the larger of the observed one and the fastest step of its modes.
+
+    An observed agent without a forecast moves at its observed velocity (reach grown the same way); in the
+    step it is first seen (``first_sight``) it may move at ``unknown_speed_mps`` in any direction (8
+    headings): the filter then lets the robot go on only if it could still brake clear of such an agent. Each agent's
+    reach also grows by its observed ``jitter`` (``AgentTracker``), at most ``max_jitter_margin_m``."""
 
     probability_floor: float = 0.1
     horizon_s: float = 2.0
     margin_m: float = 0.05
     max_speed_margin_m: float = 0.3
+    unknown_speed_mps: float = 5.0
+    max_jitter_margin_m: float = 1.0
     enabled: bool = True
 
     def partners(self, observation: ControlObservation, forecast: Forecast, dt_s: float,
-                 robot_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Positions [P, T+1, 2] on the filter's grid (t = 0, dt, ..., horizon) and reaches [P]."""
+                 robot_radius_m: float, first_sight: np.ndarray | None = None,
+                 jitter_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions [P, T+1, 2] on the filter's grid (t = 0, dt, ..., horizon), reaches [P], and which
+        partners stand for an agent whose velocity is unknown [P] (any overlap with them while moving counts)."""
         steps = int(round(self.horizon_s / dt_s))
         t = dt_s * np.arange(steps + 1)
-        pos, reach = [], []
+        pos, reach, unknown = [], [], []
         valid = np.asarray(forecast.valid, bool)
+        n_obs = len(np.asarray(observation.agent_positions).reshape(-1, 2))
+        jitter = np.zeros(max(n_obs, len(valid)))
+        if jitter_m is not None:
+            jitter[: len(jitter_m)] = np.minimum(self.max_jitter_margin_m, np.nan_to_num(np.asarray(jitter_m, float)))
         if valid.any():
             future = forecast.positions_at(t)[valid]  # [M, K, T+1, 2]
             prob = np.asarray(forecast.probabilities, float)[valid]
@@ -70,27 +137,38 @@ class SafetyFilter:
             seen = rows < len(vel)
             speed[seen] = np.fmax(speed[seen], np.linalg.norm(np.nan_to_num(vel[rows[seen]]), axis=1))
             grow = np.minimum(self.max_speed_margin_m, speed * forecast.dt_s / 4)
-            r = np.asarray(forecast.radius_m, float)[valid] + grow
+            r = np.asarray(forecast.radius_m, float)[valid] + grow + jitter[rows]
             pos.append(future[keep])
             reach.append(np.repeat(r[:, None], prob.shape[1], axis=1)[keep])
+            unknown.append(np.zeros(int(keep.sum()), bool))
         obs = np.asarray(observation.agent_positions, float).reshape(-1, 2)
         ids = observation.agent_ids
         has_fc = np.zeros(len(obs), bool)
         has_fc[: min(len(valid), len(obs))] = valid[: len(obs)]
         alone = np.isfinite(obs).all(axis=1) & ~has_fc
         if alone.any():
-            pos.append(np.repeat(obs[alone][:, None], steps + 1, axis=1))
-            reach.append(np.asarray(observation.agent_radius_m, float)[alone])
+            new = np.zeros(len(obs), bool) if first_sight is None else np.asarray(first_sight, bool)[: len(obs)]
+            vel = np.nan_to_num(np.asarray(observation.agent_velocities, float).reshape(-1, 2))
+            rows = np.flatnonzero(alone)
+            ghost = np.flatnonzero(alone & new)  # velocity unknown: one partner per direction of GHOST_DIRECTIONS
+            rows = np.concatenate([rows[~new[rows]], np.repeat(ghost, len(GHOST_DIRECTIONS))])
+            v = np.concatenate([vel[rows[: len(rows) - len(ghost) * len(GHOST_DIRECTIONS)]],
+                                np.tile(self.unknown_speed_mps * GHOST_DIRECTIONS, (len(ghost), 1))])
+            pos.append(obs[rows][:, None] + v[:, None] * t[None, :, None])
+            grow = np.minimum(self.max_speed_margin_m, np.linalg.norm(v, axis=1) * forecast.dt_s / 4)
+            reach.append(np.asarray(observation.agent_radius_m, float)[rows] + grow + jitter[rows])
+            unknown.append(np.arange(len(rows)) >= len(rows) - len(ghost) * len(GHOST_DIRECTIONS))
         if not pos:
-            return np.zeros((0, steps + 1, 2)), np.zeros(0)
-        return np.concatenate(pos), np.concatenate(reach) + robot_radius_m + self.margin_m
+            return np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, bool)
+        return np.concatenate(pos), np.concatenate(reach) + robot_radius_m + self.margin_m, np.concatenate(unknown)
 
     def filter(self, command: tuple[float, float], observation: ControlObservation, forecast: Forecast,
-               limits: RobotLimits, dt_s: float) -> tuple[tuple[float, float], str]:
+               limits: RobotLimits, dt_s: float, first_sight: np.ndarray | None = None,
+               jitter_m: np.ndarray | None = None) -> tuple[tuple[float, float], str]:
         """The command to send and '' (unchanged) or the name of the manoeuvre that replaced it."""
         if not self.enabled:
             return command, ""
-        partners, reach = self.partners(observation, forecast, dt_s, limits.radius_m)
+        partners, reach, unknown = self.partners(observation, forecast, dt_s, limits.radius_m, first_sight, jitter_m)
         if len(partners) == 0:
             return command, ""
         robot = np.asarray(observation.robot, float)
@@ -101,7 +179,7 @@ class SafetyFilter:
         w_cmd = np.array([[mw] * steps for _, _, mw in moves])
         def at_fault(v_seq: np.ndarray, w_seq: np.ndarray) -> np.ndarray:  # the present (step 0) cannot be changed
             paths = rollout(robot, v_seq, w_seq, limits, dt_s)[:, 1:]
-            return at_fault_onsets(paths, partners[:, 1:], reach, dt_s, while_overlapping=True)
+            return at_fault_onsets(paths, partners[:, 1:], reach, dt_s, while_overlapping=True, any_direction=unknown)
 
         if not at_fault(v_cmd[:1], w_cmd[:1])[0]:
             return command, ""

@@ -31,7 +31,7 @@ from testbed.control.base import ControlObservation, ControllerStats, Forecast
 from testbed.control.mpc_options import MPCOptions as _MPC
 from testbed.control.path_tracking import PathTracking
 from testbed.control.rollout import rollout
-from testbed.control.safety import SafetyFilter
+from testbed.control.safety import AgentTracker, SafetyFilter
 from testbed.control.slots import fill_agent_slots
 from testbed.options import check_ranges, from_options
 from testbed.scenario.spec import RobotLimits
@@ -81,6 +81,7 @@ class SamplingOptions:
     safety_filter: bool = _MPC.safety_filter
     safety_probability_floor: float = _MPC.safety_probability_floor
     safety_horizon_s: float = _MPC.safety_horizon_s
+    safety_unknown_speed_mps: float = _MPC.safety_unknown_speed_mps
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -93,6 +94,7 @@ class SamplingOptions:
             "safety_margin_m": (0.0, 2.0, False), "static_margin_m": (0.0, 1.0, False), "ref_speed_mps": (0.0, 5.0, True),
             "proximity_length_m": (0.0, 10.0, True), "min_slack_weight": (0.0, 1.0, True),
             "safety_probability_floor": (0.0, 1.0, False), "safety_horizon_s": (0.1, 10.0, False),
+            "safety_unknown_speed_mps": (0.0, 20.0, False),
         })  # fmt: skip
         if self.samples < self.lattice_speeds * self.lattice_turns + 1:
             raise ValueError(f"SamplingOptions.samples = {self.samples} must be >= lattice_speeds × lattice_turns + 1 "
@@ -113,7 +115,9 @@ class SamplingController(PathTracking):
         o = self.options
         self.t_s = o.step_s * np.arange(1, o.horizon_steps + 1)
         self.limits, self.dt_s = RobotLimits(), 0.1
-        self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s, enabled=o.safety_filter)
+        self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s,
+                                   unknown_speed_mps=o.safety_unknown_speed_mps, enabled=o.safety_filter)
+        self._tracker = AgentTracker()
         self._init_path_tracking()
         self._reset_state()
 
@@ -124,6 +128,7 @@ class SamplingController(PathTracking):
 
     def _reset_state(self) -> None:
         self._rng = np.random.default_rng(self.options.seed)
+        self._tracker.reset()
         self._best: np.ndarray | None = None  # [N, 2] best (v, ω) sequence of the last step
         self.last_plan: np.ndarray | None = None
         self._stats: dict[str, Any] = {"steps": 0, "fallback_steps": 0, "infeasible": 0, "safety_overrides": 0,
@@ -165,7 +170,8 @@ class SamplingController(PathTracking):
         if braked:
             self._stats["infeasible"] += 1
             command = (lim.v_min_mps, float(w_cmd[best, 0]))
-        command, override = self.safety.filter(command, observation, forecast, lim, self.dt_s)
+        command, override = self.safety.filter(command, observation, forecast, lim, self.dt_s,
+                                               *self._tracker.update(observation, self.dt_s))
         self._stats["safety_overrides"] += bool(override)
         self._stats["fallback_steps"] += bool(override) or braked
         self._stats["step_ms"].append(1e3 * (time.perf_counter() - t0))

@@ -83,3 +83,77 @@ def test_sampling_counts_its_failure_path_when_an_agent_stands_on_it():
     run_case(overlap_case(), ctrl)
     st = ctrl.episode_stats()
     assert st.steps > 0 and st.infeasible_steps > 0 and st.fallback_steps >= st.infeasible_steps and st.solver_failures == 0
+
+
+def _observe(t, robot, xy, vel, ids, radius=0.5):
+    from testbed.control.base import ControlObservation
+
+    xy = np.atleast_2d(np.asarray(xy, float))
+    return ControlObservation(t, np.asarray(robot, float), np.array([20.0, 0.0]), xy, np.atleast_2d(np.asarray(vel, float)),
+                              np.full(len(xy), radius), np.asarray(ids))
+
+
+def test_tracker_flags_first_sight_only_for_agents_that_appear_after_the_start():
+    from testbed.control.safety import AgentTracker
+
+    tr, robot = AgentTracker(), [0.0, 0.0, 0.0, 1.0, 0.0]
+    first, _ = tr.update(_observe(0.0, robot, [[5.0, 1.0]], [[0.0, 0.0]], [7]), 0.1)
+    assert not first.any()  # present at the first step: its velocity comes from the logged history
+    first, _ = tr.update(_observe(0.1, robot, [[5.0, 1.0], [3.0, -2.0]], [[0.0, 0.0]] * 2, [7, 9]), 0.1)
+    assert first.tolist() == [False, True]
+    first, _ = tr.update(_observe(0.2, robot, [[3.0, -2.0], [5.0, 1.0]], [[0.0, 0.0]] * 2, [9, 7]), 0.1)
+    assert not first.any()  # slots may be reordered: it is the id that counts
+
+
+def test_tracker_jitter_is_the_largest_second_difference_over_its_window():
+    from testbed.control.safety import AgentTracker
+
+    tr, robot = AgentTracker(window_s=0.5), [0.0, 0.0, 0.0, 0.0, 0.0]
+    walk = [[5.0 + 0.12 * k, 0.0] for k in range(4)]  # a steady 1.2 m/s walker: second differences 0
+    walk[2][1] = 0.6  # ... whose box jumps 0.6 m sideways for one step and back
+    jit = [tr.update(_observe(0.1 * k, robot, [p], [[0.0, 0.0]], [3]), 0.1)[1][0] for k, p in enumerate(walk)]
+    assert jit[:2] == [0.0, 0.0]
+    np.testing.assert_allclose(jit[2:], [0.6, 1.2], atol=1e-9)  # |p2 - 2p1 + p0| = 0.6, |p3 - 2p2 + p1| = 1.2
+    for k in range(4, 10):  # steady again: the jump leaves the 0.5 s window
+        last = tr.update(_observe(0.1 * k, robot, [[5.0 + 0.12 * k, 0.0]], [[0.0, 0.0]], [3]), 0.1)[1][0]
+    assert last == pytest.approx(0.0, abs=1e-9)
+
+
+def test_safety_filter_brakes_at_first_sight_of_an_agent_whose_velocity_is_unknown():
+    """quad_0's biker, made analytic: it appears 2.9 m from a robot driving at 1 m/s (the world reports
+    velocity 0 in that step, and no forecast has it yet). Treated as standing, the robot drives on; as
+    possibly riding at 5 m/s in any direction, it is overridden (the forensics found braking in that very
+    step was the way clear; turning away at once is, by the at-fault rule, another)."""
+    from testbed.control.base import Forecast
+    from testbed.control.safety import SafetyFilter
+    from testbed.scenario.spec import RobotLimits
+
+    lim, robot = RobotLimits(), [0.0, 0.0, 0.0, 1.0, 0.0]
+    obs = _observe(3.0, robot, [[2.0, -2.1]], [[0.0, 0.0]], [4])
+    new = np.array([True])
+    f = SafetyFilter()
+    command, why = f.filter((1.0, 0.0), obs, Forecast.empty(), lim, 0.1, first_sight=new)
+    assert why and command != (1.0, 0.0)
+    assert f.filter((1.0, 0.0), obs, Forecast.empty(), lim, 0.1, first_sight=~new)[1] == ""  # seen before, standing
+    assert SafetyFilter(unknown_speed_mps=0.0).filter((1.0, 0.0), obs, Forecast.empty(), lim, 0.1, first_sight=new)[1] == ""
+    far = _observe(3.0, robot, [[14.0, -2.1]], [[0.0, 0.0]], [4])  # 14 m away: it cannot arrive before the robot could stop
+    assert f.filter((1.0, 0.0), far, Forecast.empty(), lim, 0.1, first_sight=new)[1] == ""
+    moving = _observe(3.1, robot, [[1.0, -2.1]], [[0.0, 4.5]], [4])  # next step: its own velocity, extrapolated
+    assert f.filter((1.0, 0.0), moving, Forecast.empty(), lim, 0.1, first_sight=~new)[1]
+
+
+def test_safety_filter_keeps_its_jitter_further_from_a_jittering_agent():
+    """nexus_5's car boxes jump ~0.7 m towards the robot and back between two 0.4 s forecast samples; a
+    perfect forecast passes 0.4 m clear of the disc, the filter with the car's observed jitter does not."""
+    from testbed.control.base import Forecast
+    from testbed.control.safety import SafetyFilter
+    from testbed.scenario.spec import RobotLimits
+
+    lim, robot = RobotLimits(), [0.0, 0.0, 0.0, 1.0, 0.0]
+    car = np.tile([[1.2, 2.0]], (13, 1))  # a parked car 2 m beside the robot's line, just ahead (surface gap 0.5 m)
+    fc = Forecast(car[None, None], np.ones((1, 1)), np.array([1.2]), np.ones(1, bool))
+    obs = _observe(7.0, robot, car[:1], [[0.0, 0.0]], [35], radius=1.2)
+    f = SafetyFilter()
+    assert f.filter((1.0, 0.0), obs, fc, lim, 0.1)[1] == ""
+    assert f.filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([0.7]))[1]
+    assert SafetyFilter(max_jitter_margin_m=0.2).filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([0.7]))[1] == ""
