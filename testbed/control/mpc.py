@@ -118,6 +118,7 @@ class MPCController(PathTracking):
             "infeasible": 0,
             "over_budget": 0,
             "reroutes": 0,
+            "detours": 0,
             "safety_overrides": 0,
             "fallback_steps": 0,
             "used": {"fatrop": 0, "ipopt": 0, "brake": 0},
@@ -171,6 +172,8 @@ class MPCController(PathTracking):
         origin = robot[:2].copy()
         self._stats["steps"] += 1
 
+        if self._detour_if_stuck(observation):
+            self._cold_next = True  # the shifted old plan heads into the blockage: start on the detour
         carrot_s = self._carrots(robot[:2])
         carrot = self.path.sample(carrot_s) - origin
         heading = self.path.tangent(carrot_s)
@@ -207,7 +210,10 @@ class MPCController(PathTracking):
             w = sol.w.copy()
             w[prob.x_idx[:, 0]] += origin[0]
             w[prob.x_idx[:, 1]] += origin[1]
-            infeasible = _first_step_violation(w[prob.x_idx[1, :2]], slots) > o.infeasible_slack_m
+            # infeasible: the plan's first step cuts into a likely mode's disc by more than the slack, and
+            # deeper than the robot already is (a robot inside the clearance may still move out of it)
+            infeasible = _first_step_violation(w[prob.x_idx[1, :2]], slots) > max(
+                o.infeasible_slack_m, _first_step_violation(robot[:2], slots) + 1e-3)
             late = elapsed > o.time_budget_s
             self._prev, self._prev_time = w, observation.time_s  # even a late/infeasible plan warm-starts the next step
             self._cold_next = False

@@ -36,6 +36,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "preferred_clearance_m": _range(0.0, 10.0),
     "obstacle_spacing_m": _range(0.02, 2.0),
     "reroute_distance_m": _range(0.0, math.inf, True),
+    "stuck_s": _range(0.1, math.inf, True),
     "w_track": _range(0.0, math.inf),
     "w_terminal": _range(0.0, math.inf),
     "w_heading": _range(0.0, math.inf),
@@ -87,6 +88,8 @@ class MPCOptions:
         preferred_clearance_m: the grid path pays extra within this distance of walls.
         obstacle_spacing_m: spacing of the obstacle-boundary points.
         reroute_distance_m: re-extract the global path from the robot when it is this far from it.
+        stuck_s: after standing still this long away from the goal, plan the global path again around the
+            standing agents (freezing-robot recovery, ``PathTracking._detour_if_stuck``; inf: never).
         w_track: weight of the squared distance to the carrot, per step.
         w_terminal: extra weight of the squared distance to the last carrot.
         w_heading: weight of the heading misalignment 1 - cos(θ - path direction at the carrot), per step.
@@ -126,6 +129,7 @@ class MPCOptions:
     preferred_clearance_m: float = 1.0
     obstacle_spacing_m: float = 0.2
     reroute_distance_m: float = 2.0
+    stuck_s: float = 2.0
     w_track: float = 1.0
     w_terminal: float = 5.0
     w_heading: float = 0.2

@@ -4,9 +4,16 @@ Per episode: the robot-radius-inflated coarse grid and obstacle-boundary points 
 one Dijkstra from the goal and the reference path from the start (testbed.control.global_path).
 Per step: the carrots, points moving along the path ahead of the robot's projection at
 ``ref_speed_mps`` (re-extracting the path when the robot is ``reroute_distance_m`` off it).
+
+Freezing-robot recovery (``_detour_if_stuck``): a robot that has stood still for ``stuck_s`` away from
+its goal is usually wedged between standing agents that its local planner cannot get past (quad_2 in
+the 1000-episode headline: 4 oracle episodes stood 13 s beside two people who did not move). It then
+plans the global path again from where it stands, with the cells around every nearly standing agent
+within ``consider_radius_m`` blocked, and follows that detour.
+
 A subclass provides ``options`` (grid_cell_m, static_margin_m, obstacle_spacing_m,
-preferred_clearance_m, reroute_distance_m, ref_speed_mps), ``t_s`` (step times [N]), ``limits`` and a
-``_stats`` dict with a ``reroutes`` count.
+preferred_clearance_m, reroute_distance_m, ref_speed_mps, stuck_s, consider_radius_m), ``t_s`` (step
+times [N]), ``limits`` and a ``_stats`` dict with ``reroutes`` and ``detours`` counts.
 """
 
 from __future__ import annotations
@@ -16,7 +23,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from testbed.control.base import ControlObservation
 from testbed.control.global_path import CostGrid, GlobalPlanner, ObstacleIndex, ReferencePath, build_cost_grid, obstacle_points
+
+STANDING_MPS = 0.3  # an agent slower than this counts as standing for the detour
+STILL_MPS = 0.05  # the robot counts as standing still below this speed
 
 if TYPE_CHECKING:
     from testbed.scenario.spec import Scenario
@@ -39,6 +50,7 @@ class PathTracking:
         self.planner = GlobalPlanner(self.grid, self.goal, preferred_clearance_m=max(o.preferred_clearance_m, inflate))
         self.path = self.planner.path_from(np.asarray(scenario.robot_start[:2], float))
         self._s_m = 0.0
+        self._still_since: float | None = None
 
     def _scene_maps(self, scene: "Scene", inflate_m: float) -> tuple[CostGrid, ObstacleIndex]:
         """The cost grid and obstacle points of a scene, cached per controller: a sweep runs many
@@ -53,6 +65,40 @@ class PathTracking:
             self._map_cache[key] = (build_cost_grid(scene, o.grid_cell_m, inflate_m),
                                     ObstacleIndex(obstacle_points(scene, o.obstacle_spacing_m)))
         return self._map_cache[key]
+
+    def _detour_if_stuck(self, observation: ControlObservation) -> bool:
+        """Plan around the standing agents after ``stuck_s`` standing still (see the module docstring);
+        True when the path was replaced."""
+        o, robot, now = self.options, np.asarray(observation.robot, float), float(observation.time_s)
+        if abs(robot[3]) >= STILL_MPS or np.linalg.norm(robot[:2] - self.goal) <= 1.0:
+            self._still_since = None
+            return False
+        if self._still_since is None:
+            self._still_since = now
+        if now - self._still_since < o.stuck_s:
+            return False
+        self._still_since = now  # at most one detour per stuck_s
+        pos = np.asarray(observation.agent_positions, float).reshape(-1, 2)
+        speed = np.linalg.norm(np.nan_to_num(np.asarray(observation.agent_velocities, float).reshape(-1, 2)), axis=1)
+        radius = np.nan_to_num(np.asarray(observation.agent_radius_m, float).ravel(), nan=0.3)
+        near = np.isfinite(pos).all(axis=1) & (speed < STANDING_MPS)
+        near &= np.linalg.norm(np.nan_to_num(pos, nan=1e9) - robot[:2], axis=1) <= o.consider_radius_m
+        if not near.any():
+            return False
+        g = self.grid
+        h, w = g.shape
+        centres = g.centre(*np.mgrid[0:h, 0:w])  # [h, w, 2]
+        free = g.free.copy()
+        for p, r in zip(pos[near], radius[near]):
+            free &= np.linalg.norm(centres - p, axis=-1) > r + g.inflate_m + o.safety_margin_m
+        planner = GlobalPlanner(CostGrid(g.cell_m, g.clearance_m, free, g.inflate_m), self.goal,
+                                preferred_clearance_m=max(o.preferred_clearance_m, g.inflate_m))
+        detour = planner.path_from(robot[:2])
+        if not detour.found:
+            return False
+        self.path, self._s_m = detour, 0.0
+        self._stats["detours"] += 1
+        return True
 
     def _carrots(self, xy: np.ndarray) -> np.ndarray:
         """Arc lengths [N] of the carrots: moving along the reference path ahead of the robot's projection."""

@@ -69,6 +69,7 @@ class SamplingOptions:
     preferred_clearance_m: float = _MPC.preferred_clearance_m
     obstacle_spacing_m: float = _MPC.obstacle_spacing_m
     reroute_distance_m: float = _MPC.reroute_distance_m
+    stuck_s: float = _MPC.stuck_s
     w_track: float = _MPC.w_track
     w_terminal: float = _MPC.w_terminal
     w_heading: float = _MPC.w_heading
@@ -132,7 +133,7 @@ class SamplingController(PathTracking):
         self._best: np.ndarray | None = None  # [N, 2] best (v, ω) sequence of the last step
         self.last_plan: np.ndarray | None = None
         self._stats: dict[str, Any] = {"steps": 0, "fallback_steps": 0, "infeasible": 0, "safety_overrides": 0,
-                                       "reroutes": 0, "step_ms": []}
+                                       "reroutes": 0, "detours": 0, "step_ms": []}
 
     @property
     def stats(self) -> dict[str, Any]:
@@ -156,6 +157,7 @@ class SamplingController(PathTracking):
         o, lim = self.options, self.limits
         robot = np.asarray(observation.robot, float)
         self._stats["steps"] += 1
+        self._detour_if_stuck(observation)
         carrot_s = self._carrots(robot[:2])
         first_sight, jitter = self._tracker.update(observation, self.dt_s)
         slots = fill_agent_slots(robot[:2], observation, forecast, self.t_s, o.max_agents * o.max_modes, o.max_modes,

@@ -268,6 +268,14 @@ def overlap_case() -> Case:
     return Case("overlap", plaza_scene(), _scenario((3.0, 10.0, 0.0), (17.0, 10.0)), [stand], prediction="static", duration_s=2.0)
 
 
+def wedged_case() -> Case:
+    """(8) quad_2's freezing robot, made analytic: two people stand 0.9 m apart across the straight path
+    (a 0.3 m gap for a 0.6 m robot). The MPC stops in front of them and, following a global path through
+    the gap, would stand there for the rest of the episode; after ``stuck_s`` it plans around them."""
+    pair = [polyline_track(np.array([[6.0, y], [6.0, y]]), 0.0) for y in (9.55, 10.45)]
+    return Case("wedged", plaza_scene(), _scenario((2.0, 10.0, 0.0), (14.0, 10.0)), pair, prediction="static", duration_s=25.0)
+
+
 def ending_track(x_m: float, y_end_m: float, speed_mps: float, t_end_s: float) -> Callable[[float], np.ndarray]:
     """An agent moving +y at ``speed_mps`` along x = ``x_m`` whose track ends (NaN) after ``t_end_s`` at ``y_end_m``."""
     def at(t):

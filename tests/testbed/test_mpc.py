@@ -78,7 +78,18 @@ def test_infeasible_start_falls_back_without_exception(mpc):
     st = res.stats
     assert st["fallbacks"] > 0 and st["infeasible"] > 0
     assert np.isfinite(res.commands).all()
-    assert (res.commands[:, 0] <= 1e-9).all()  # braking from rest: it stays stopped
+    assert (res.commands[:10, 0] <= 1e-9).all()  # braking from rest while every plan cuts deeper into the disc
+    # then it leaves: a plan that does not cut deeper than the robot already is is followed, away from the agent
+    gap = res.surface_distance().ravel()
+    assert res.commands[:, 0].max() > 0.5 and (np.diff(gap) >= -1e-9).all() and gap[-1] > gap[0]
+
+
+def test_a_wedged_robot_plans_around_the_standing_agents():
+    never = cases.run_case(cases.wedged_case(), MPCController(MPCOptions(stuck_s=float("inf"))))
+    assert not never.reached_goal() and never.stats["detours"] == 0  # stands in front of the gap all episode
+    ctrl = MPCController()
+    res = cases.run_case(cases.wedged_case(), ctrl)
+    assert res.reached_goal() and ctrl.stats["detours"] >= 1 and res.surface_distance().min() > 0.1
 
 
 def test_solver_failure_counts_and_brakes():
