@@ -156,15 +156,14 @@ class MPCController(PathTracking):
     def act(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
         """The MPC's command, checked by the passive-safety filter (an override counts as a fallback step)."""
         braked = self._stats["fallbacks"]
-        first_sight, jitter = self._tracker.update(observation, self.dt_s)
-        command = self._solve_step(observation, forecast, self.safety.jitter_margin(jitter))
-        command, override = self.safety.filter(command, observation, forecast, self.limits, self.dt_s, first_sight, jitter)
+        command = self._solve_step(observation, forecast)
+        command, override = self.safety.filter(command, observation, forecast, self.limits, self.dt_s,
+                                               *self._tracker.update(observation, self.dt_s))
         self._stats["safety_overrides"] += bool(override)
         self._stats["fallback_steps"] += bool(override) or self._stats["fallbacks"] > braked
         return command
 
-    def _solve_step(self, observation: ControlObservation, forecast: Forecast,
-                    jitter_margin_m: np.ndarray | None = None) -> tuple[float, float]:
+    def _solve_step(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
         if self.path is None:
             raise RuntimeError("MPCController.act called before reset(scenario, scene)")
         o, prob = self.options, self.problem
@@ -179,7 +178,7 @@ class MPCController(PathTracking):
         heading = self.path.tangent(carrot_s)
         slots = fill_agent_slots(
             robot[:2], observation, forecast, self.t_s, o.agent_slots, o.max_modes, o.consider_radius_m,
-            o.min_mode_probability, self.limits.radius_m, o.safety_margin_m, self.limits.v_max_mps, jitter_margin_m,
+            o.min_mode_probability, self.limits.radius_m, o.safety_margin_m, self.limits.v_max_mps,
         )  # fmt: skip
         self.last_slots = slots
         guess = self._guess(robot, observation.time_s, carrot_s)

@@ -126,7 +126,7 @@ class SafetyFilter:
         n_obs = len(np.asarray(observation.agent_positions).reshape(-1, 2))
         jitter = np.zeros(max(n_obs, len(valid)))
         if jitter_m is not None:
-            jitter[: len(jitter_m)] = self.jitter_margin(jitter_m)
+            jitter[: len(jitter_m)] = np.minimum(self.max_jitter_margin_m, np.nan_to_num(np.asarray(jitter_m, float)))
         if valid.any():
             future = forecast.positions_at(t)[valid]  # [M, K, T+1, 2]
             prob = np.asarray(forecast.probabilities, float)[valid]
@@ -161,10 +161,6 @@ class SafetyFilter:
         if not pos:
             return np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, bool)
         return np.concatenate(pos), np.concatenate(reach) + robot_radius_m + self.margin_m, np.concatenate(unknown)
-
-    def jitter_margin(self, jitter_m: np.ndarray) -> np.ndarray:
-        """The extra reach [M] for the agents' observed jitter (capped at ``max_jitter_margin_m``)."""
-        return np.minimum(self.max_jitter_margin_m, np.nan_to_num(np.asarray(jitter_m, float)))
 
     def filter(self, command: tuple[float, float], observation: ControlObservation, forecast: Forecast,
                limits: RobotLimits, dt_s: float, first_sight: np.ndarray | None = None,

@@ -159,10 +159,8 @@ class SamplingController(PathTracking):
         self._stats["steps"] += 1
         self._detour_if_stuck(observation)
         carrot_s = self._carrots(robot[:2])
-        first_sight, jitter = self._tracker.update(observation, self.dt_s)
         slots = fill_agent_slots(robot[:2], observation, forecast, self.t_s, o.max_agents * o.max_modes, o.max_modes,
-                                 o.consider_radius_m, o.min_mode_probability, lim.radius_m, o.safety_margin_m, lim.v_max_mps,
-                                 self.safety.jitter_margin(jitter))
+                                 o.consider_radius_m, o.min_mode_probability, lim.radius_m, o.safety_margin_m, lim.v_max_mps)
         v_cmd, w_cmd = self._candidates(robot)
         paths = rollout(robot, v_cmd, w_cmd, lim, o.step_s)
         cost, first_violation = self._cost(paths, v_cmd, w_cmd, carrot_s, slots)
@@ -174,7 +172,8 @@ class SamplingController(PathTracking):
         if braked:
             self._stats["infeasible"] += 1
             command = (lim.v_min_mps, float(w_cmd[best, 0]))
-        command, override = self.safety.filter(command, observation, forecast, lim, self.dt_s, first_sight, jitter)
+        command, override = self.safety.filter(command, observation, forecast, lim, self.dt_s,
+                                               *self._tracker.update(observation, self.dt_s))
         self._stats["safety_overrides"] += bool(override)
         self._stats["fallback_steps"] += bool(override) or braked
         self._stats["step_ms"].append(1e3 * (time.perf_counter() - t0))

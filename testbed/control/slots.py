@@ -62,12 +62,9 @@ def fill_agent_slots(
     robot_radius_m: float,
     margin_m: float,
     robot_speed_max_mps: float = 0.0,
-    extra_margin_m: np.ndarray | None = None,
 ) -> AgentSlots:
     """Fill ``n_slots`` agent × mode slots for MPC step times ``t_s`` [N] (seconds from now).
 
-    ``extra_margin_m`` [M] (optional): more clearance per observation slot (the safety filter's jitter
-    margin, so the plan keeps the distance the filter will ask for).
     Long because ranking, assigning and parking the agent × mode slots is one vectorised pass over shared arrays."""
     n = len(t_s)
     step_s = float(t_s[1] - t_s[0]) if n > 1 else float(t_s[0])
@@ -103,10 +100,6 @@ def fill_agent_slots(
         use = has_fc[:m_fc] & np.isfinite(r_fc)
         radius[:m_fc][use] = r_fc[use]
 
-    extra = np.zeros(m)
-    if extra_margin_m is not None:
-        e = np.nan_to_num(np.asarray(extra_margin_m, dtype=float).ravel())[:m]
-        extra[: len(e)] = e
     dist = np.linalg.norm(current - robot_xy[None], axis=1)
     if future is not None:
         # rank by the closest predicted approach over the horizon (any likely mode), so a fast biker
@@ -140,7 +133,7 @@ def fill_agent_slots(
             if s >= n_slots:
                 break
             positions[s] = traj
-            d = robot_radius_m + radius[i] + margin_m + extra[i]
+            d = robot_radius_m + radius[i] + margin_m
             v_agent = float(np.linalg.norm(np.diff(traj, axis=0), axis=1).max() / step_s) if n > 1 else 0.0
             h = 0.5 * (v_agent + robot_speed_max_mps) * step_s
             clearance[s] = np.sqrt(d * d + h * h)
