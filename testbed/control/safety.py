@@ -77,15 +77,12 @@ class AgentTracker:
                 continue
             last = self._track.get(a)
             first[i] = self._started and last is None
-            if last is not None and abs(now - last[0] - dt_s) < 0.5 * dt_s and last[2] is not None:
-                jumps = self._jumps.setdefault(a, [])
-                jumps.append((now, float(np.linalg.norm(pos[i] - 2 * last[1] + last[2]))))
-                self._jumps[a] = jumps = [j for j in jumps if j[0] > now - self.window_s]
-                jitter[i] = max(d for _, d in jumps)
-            elif a in self._jumps:
-                self._jumps[a] = [j for j in self._jumps[a] if j[0] > now - self.window_s]
-                jitter[i] = max((d for _, d in self._jumps[a]), default=0.0)
             consecutive = last is not None and abs(now - last[0] - dt_s) < 0.5 * dt_s
+            jumps = [j for j in self._jumps.get(a, []) if j[0] > now - self.window_s]
+            if consecutive and last[2] is not None:
+                jumps.append((now, float(np.linalg.norm(pos[i] - 2 * last[1] + last[2]))))
+            self._jumps[a] = jumps
+            jitter[i] = max((d for _, d in jumps), default=0.0)
             self._track[a] = (now, pos[i].copy(), last[1] if consecutive else None)
         self._started = True
         return first, jitter
