@@ -50,11 +50,13 @@ class AgentTracker:
       braking in that very step (quad_0 in the 1000-episode headline). Agents present at the episode's
       first step count as known: their velocity comes from the logged history.
     * **Jitter.** The largest second difference |p(k) − 2 p(k−1) + p(k−2)| of the agent's observed
-      positions over the last ``window_s``: ~0.01 m for a walker, 0.4-1.4 m for a hand-drawn car box
-      that jumps towards the robot and back between two 0.4 s forecast samples (nexus_5). No forecast
-      at 0.4 s can show such a jump, so the safety filter keeps that much more distance from the agent.
-      It says how noisy the agent's track is, not where it goes, so it does not lend a forecaster the
-      observed velocity."""
+      positions over the last ``window_s``. SDD's hand-drawn boxes wobble: over 2 s this is 0.15-0.2 m
+      for the median walker or biker (0.1 s steps), and 0.4-1.4 m for nexus_5's car boxes, which jump
+      towards the robot and back between two 0.4 s forecast samples. No forecast at 0.4 s can show such
+      a jump, so the safety filter keeps that much more distance from the agent. It says how noisy the
+      agent's track is, not where it goes, so it does not lend a forecaster the observed velocity; but
+      as a margin on every agent it also covers part of a stale or poor forecast (the README's issue 13
+      section says what it did to ``static``)."""
 
     def __init__(self, window_s: float = 2.0) -> None:
         self.window_s = window_s
