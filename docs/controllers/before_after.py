@@ -19,7 +19,7 @@ def by_forecaster(run: str) -> dict[str, dict[str, object]]:
     out: dict[str, dict[str, object]] = defaultdict(dict)
     for rec in read_records(run):
         if rec.status == "ok":
-            out[rec.meta["forecaster"]][rec.key] = rec
+            out[rec.meta["forecaster"]][rec.meta["scenario"]["name"]] = rec  # pairs across scenario files too
     return out
 
 

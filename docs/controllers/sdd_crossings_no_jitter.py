@@ -1,0 +1,22 @@
+"""The headline crossings with the safety filter's jitter margin switched off (``safety_max_jitter_m=0``):
+the ablation of issue 13's jitter rule. Same placement and seeds as scenarios/sdd_crossings.py."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+_spec = importlib.util.spec_from_file_location("sdd_crossings", Path(__file__).resolve().parents[2] / "scenarios" / "sdd_crossings.py")
+_crossings = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_crossings)
+
+
+def scenarios(data=None, scenes=None, episodes: int = 14, seed: int = 0):
+    return [s.with_(controller_options=(("safety_max_jitter_m", 0.0),))
+            for s in _crossings.scenarios(data, scenes, episodes, seed)]
+
+
+if __name__ == "__main__":
+    from testbed.cli import run_scenario_file
+
+    run_scenario_file(__file__)
