@@ -87,10 +87,12 @@ class PathTracking:
             return False
         g = self.grid
         h, w = g.shape
-        centres = g.centre(*np.mgrid[0:h, 0:w])  # [h, w, 2]
         free = g.free.copy()
-        for p, r in zip(pos[near], radius[near]):
-            free &= np.linalg.norm(centres - p, axis=-1) > r + g.inflate_m + o.safety_margin_m
+        for p, r in zip(pos[near], radius[near]):  # block each agent's disc, in the window of cells around it
+            block = r + g.inflate_m + o.safety_margin_m
+            (r0, c0), (r1, c1) = g.cell_of(p - block), g.cell_of(p + block)
+            rows, cols = np.mgrid[r0 : r1 + 1, c0 : c1 + 1]
+            free[r0 : r1 + 1, c0 : c1 + 1] &= np.linalg.norm(g.centre(rows, cols) - p, axis=-1) > block
         planner = GlobalPlanner(CostGrid(g.cell_m, g.clearance_m, free, g.inflate_m), self.goal,
                                 preferred_clearance_m=max(o.preferred_clearance_m, g.inflate_m))
         detour = planner.path_from(robot[:2])
