@@ -210,10 +210,7 @@ class MPCController(PathTracking):
             w = sol.w.copy()
             w[prob.x_idx[:, 0]] += origin[0]
             w[prob.x_idx[:, 1]] += origin[1]
-            # infeasible: the plan's first step cuts into a likely mode's disc by more than the slack, and
-            # deeper than the robot already is (a robot inside the clearance may still move out of it)
-            infeasible = _first_step_violation(w[prob.x_idx[1, :2]], slots) > max(
-                o.infeasible_slack_m, _first_step_violation(robot[:2], slots) + 1e-3)
+            infeasible = _cuts_deeper(w[prob.x_idx[1, :2]], robot[:2], slots, o.infeasible_slack_m)
             late = elapsed > o.time_budget_s
             self._prev, self._prev_time = w, observation.time_s  # even a late/infeasible plan warm-starts the next step
             self._cold_next = False
@@ -279,6 +276,12 @@ class MPCController(PathTracking):
         else:
             omega = robot[4] - np.sign(robot[4]) * min(abs(robot[4]), self.limits.alpha_max_radps2 * self.dt_s)
         return self._command(robot, v, omega)
+
+
+def _cuts_deeper(p1: np.ndarray, robot_xy: np.ndarray, slots: AgentSlots, slack_m: float) -> bool:
+    """An infeasible plan: its first step cuts into a likely mode's disc by more than ``slack_m`` and
+    deeper than the robot already is (a robot inside the clearance may still move out of it)."""
+    return _first_step_violation(p1, slots) > max(slack_m, _first_step_violation(robot_xy, slots) + 1e-3)
 
 
 def _first_step_violation(p1: np.ndarray, slots: AgentSlots) -> float:
