@@ -157,6 +157,8 @@ class MPCController(PathTracking):
     def act(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
         """The MPC's command, checked by the passive-safety filter (an override counts as a fallback step)."""
         braked = self._stats["fallbacks"]
+        if self.path is not None and self._detour_if_stuck(observation):
+            self._cold_next = True  # the shifted old plan heads into the blockage: start on the detour
         command = self._solve_step(observation, forecast)
         command, override = self.safety.filter(command, observation, forecast, self.limits, self.dt_s,
                                                *self._tracker.update(observation, self.dt_s))
@@ -172,8 +174,6 @@ class MPCController(PathTracking):
         origin = robot[:2].copy()
         self._stats["steps"] += 1
 
-        if self._detour_if_stuck(observation):
-            self._cold_next = True  # the shifted old plan heads into the blockage: start on the detour
         carrot_s = self._carrots(robot[:2])
         carrot = self.path.sample(carrot_s) - origin
         heading = self.path.tangent(carrot_s)
