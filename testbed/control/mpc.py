@@ -71,7 +71,7 @@ class MPCController(PathTracking):
         self._init_path_tracking()
         self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s,
                                    unknown_speed_mps=o.safety_unknown_speed_mps, max_jitter_margin_m=o.safety_max_jitter_m,
-                                   enabled=o.safety_filter)
+                                   jitter_deadband_m=o.safety_jitter_deadband_m, enabled=o.safety_filter)
         self._tracker = AgentTracker()
         self._reset_state()
 

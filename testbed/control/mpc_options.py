@@ -52,6 +52,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "safety_horizon_s": _range(0.1, 10.0),
     "safety_unknown_speed_mps": _range(0.0, 20.0),
     "safety_max_jitter_m": _range(0.0, 5.0),
+    "safety_jitter_deadband_m": _range(0.0, 5.0),
 }
 
 
@@ -109,6 +110,7 @@ class MPCOptions:
         safety_unknown_speed_mps: the speed the filter assumes, straight at the robot, for an agent in the
             step it is first seen (its velocity is not yet known); 0 treats it as standing still.
         safety_max_jitter_m: cap of the filter's margin for an agent's observed jitter (0: no jitter margin).
+        safety_jitter_deadband_m: only the jitter above this counts (0: all of it, the default).
     """
 
     horizon_steps: int = 16
@@ -148,6 +150,7 @@ class MPCOptions:
     safety_horizon_s: float = SafetyFilter.horizon_s
     safety_unknown_speed_mps: float = SafetyFilter.unknown_speed_mps
     safety_max_jitter_m: float = SafetyFilter.max_jitter_margin_m
+    safety_jitter_deadband_m: float = SafetyFilter.jitter_deadband_m
 
     def __post_init__(self) -> None:
         for name in ("horizon_steps", "max_agents", "max_modes", "static_slots", "max_iter"):

@@ -111,6 +111,7 @@ class SafetyFilter:
     max_speed_margin_m: float = 0.3
     unknown_speed_mps: float = 5.0
     max_jitter_margin_m: float = 1.0
+    jitter_deadband_m: float = 0.0
     enabled: bool = True
 
     def partners(self, observation: ControlObservation, forecast: Forecast, dt_s: float,
@@ -125,7 +126,7 @@ class SafetyFilter:
         n_obs = len(np.asarray(observation.agent_positions).reshape(-1, 2))
         jitter = np.zeros(max(n_obs, len(valid)))
         if jitter_m is not None:
-            jitter[: len(jitter_m)] = np.minimum(self.max_jitter_margin_m, np.nan_to_num(np.asarray(jitter_m, float)))
+            jitter[: len(jitter_m)] = self.jitter_margin(jitter_m)
         if valid.any():
             future = forecast.positions_at(t)[valid]  # [M, K, T+1, 2]
             prob = np.asarray(forecast.probabilities, float)[valid]
@@ -160,6 +161,12 @@ class SafetyFilter:
         if not pos:
             return np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, bool)
         return np.concatenate(pos), np.concatenate(reach) + robot_radius_m + self.margin_m, np.concatenate(unknown)
+
+    def jitter_margin(self, jitter_m: np.ndarray) -> np.ndarray:
+        """The extra reach [M] for the agents' observed jitter above ``jitter_deadband_m`` (capped at
+        ``max_jitter_margin_m``): a deadband at SDD's usual box wobble widens only the agents that jump."""
+        excess = np.maximum(0.0, np.nan_to_num(np.asarray(jitter_m, float)) - self.jitter_deadband_m)
+        return np.minimum(self.max_jitter_margin_m, excess)
 
     def filter(self, command: tuple[float, float], observation: ControlObservation, forecast: Forecast,
                limits: RobotLimits, dt_s: float, first_sight: np.ndarray | None = None,

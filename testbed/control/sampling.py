@@ -84,6 +84,7 @@ class SamplingOptions:
     safety_horizon_s: float = _MPC.safety_horizon_s
     safety_unknown_speed_mps: float = _MPC.safety_unknown_speed_mps
     safety_max_jitter_m: float = _MPC.safety_max_jitter_m
+    safety_jitter_deadband_m: float = _MPC.safety_jitter_deadband_m
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -97,6 +98,7 @@ class SamplingOptions:
             "proximity_length_m": (0.0, 10.0, True), "min_slack_weight": (0.0, 1.0, True),
             "safety_probability_floor": (0.0, 1.0, False), "safety_horizon_s": (0.1, 10.0, False),
             "safety_unknown_speed_mps": (0.0, 20.0, False), "safety_max_jitter_m": (0.0, 5.0, False),
+            "safety_jitter_deadband_m": (0.0, 5.0, False),
         })  # fmt: skip
         if self.samples < self.lattice_speeds * self.lattice_turns + 1:
             raise ValueError(f"SamplingOptions.samples = {self.samples} must be >= lattice_speeds × lattice_turns + 1 "
@@ -119,7 +121,7 @@ class SamplingController(PathTracking):
         self.limits, self.dt_s = RobotLimits(), 0.1
         self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s,
                                    unknown_speed_mps=o.safety_unknown_speed_mps, max_jitter_margin_m=o.safety_max_jitter_m,
-                                   enabled=o.safety_filter)
+                                   jitter_deadband_m=o.safety_jitter_deadband_m, enabled=o.safety_filter)
         self._tracker = AgentTracker()
         self._init_path_tracking()
         self._reset_state()

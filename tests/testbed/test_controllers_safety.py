@@ -157,3 +157,5 @@ def test_safety_filter_keeps_its_jitter_further_from_a_jittering_agent():
     assert f.filter((1.0, 0.0), obs, fc, lim, 0.1)[1] == ""
     assert f.filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([0.7]))[1]
     assert SafetyFilter(max_jitter_margin_m=0.2).filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([0.7]))[1] == ""
+    # a deadband at the usual box wobble: 0.7 m of jitter still counts 0.4 m, a walker's 0.2 m nothing
+    np.testing.assert_allclose(SafetyFilter(jitter_deadband_m=0.3).jitter_margin(np.array([0.7, 0.2, np.nan])), [0.4, 0.0, 0.0])
