@@ -1,5 +1,6 @@
 """The headline crossings with the safety filter's jitter margin switched off (``safety_max_jitter_m=0``):
-the ablation of issue 13's jitter rule. Same placement and seeds as scenarios/sdd_crossings.py."""
+the ablation of issue 13's jitter rule. Same placement and seeds as scenarios/sdd_crossings.py;
+``with_options`` serves the other controller variants of docs/controllers/."""
 
 from __future__ import annotations
 
@@ -11,9 +12,13 @@ _crossings = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_crossings)
 
 
+def with_options(options: tuple, data=None, scenes=None, episodes: int = 14, seed: int = 0):
+    """The headline crossings, each with these controller options."""
+    return [s.with_(controller_options=tuple(options)) for s in _crossings.scenarios(data, scenes, episodes, seed)]
+
+
 def scenarios(data=None, scenes=None, episodes: int = 14, seed: int = 0):
-    return [s.with_(controller_options=(("safety_max_jitter_m", 0.0),))
-            for s in _crossings.scenarios(data, scenes, episodes, seed)]
+    return with_options((("safety_max_jitter_m", 0.0),), data, scenes, episodes, seed)
 
 
 if __name__ == "__main__":
