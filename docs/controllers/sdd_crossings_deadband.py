@@ -1,5 +1,6 @@
 """The headline crossings with a 0.3 m deadband on the safety filter's jitter margin
-(``safety_jitter_deadband_m=0.3``): only jitter above SDD's usual box wobble widens an agent."""
+(``safety_jitter_deadband_m=0.3``, the default since it was measured): only jitter above SDD's usual box
+wobble widens an agent. Kept so that the run it produced keeps its episode keys."""
 
 from __future__ import annotations
 

@@ -110,7 +110,7 @@ class MPCOptions:
         safety_unknown_speed_mps: the speed the filter assumes, straight at the robot, for an agent in the
             step it is first seen (its velocity is not yet known); 0 treats it as standing still.
         safety_max_jitter_m: cap of the filter's margin for an agent's observed jitter (0: no jitter margin).
-        safety_jitter_deadband_m: only the jitter above this counts (0: all of it, the default).
+        safety_jitter_deadband_m: only the jitter above this counts (0.3 m: SDD's usual box wobble; 0: all of it).
     """
 
     horizon_steps: int = 16

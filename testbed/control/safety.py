@@ -103,7 +103,11 @@ class SafetyFilter:
     An observed agent without a forecast moves at its observed velocity (reach grown the same way); in the
     step it is first seen (``first_sight``) it may move at ``unknown_speed_mps`` in any direction (8
     headings): the filter then lets the robot go on only if it could still brake clear of such an agent. Each agent's
-    reach also grows by its observed ``jitter`` (``AgentTracker``), at most ``max_jitter_margin_m``."""
+    reach also grows by its observed ``jitter`` (``AgentTracker``) above ``jitter_deadband_m``, at most
+    ``max_jitter_margin_m``. The deadband (0.3 m, about the p90 wobble of SDD's walker and biker boxes over 2 s
+    on the non-test videos) keeps the margin for the agents that jump, such as nexus_5's car boxes; without it
+    every agent was widened by its wobble, which hid part of a poor forecast (``static``'s at-fault rate fell
+    from 0.90 to 0.68 on the headline crossings)."""
 
     probability_floor: float = 0.1
     horizon_s: float = 2.0
@@ -111,7 +115,7 @@ class SafetyFilter:
     max_speed_margin_m: float = 0.3
     unknown_speed_mps: float = 5.0
     max_jitter_margin_m: float = 1.0
-    jitter_deadband_m: float = 0.0
+    jitter_deadband_m: float = 0.3
     enabled: bool = True
 
     def partners(self, observation: ControlObservation, forecast: Forecast, dt_s: float,

@@ -144,7 +144,8 @@ def test_safety_filter_brakes_at_first_sight_of_an_agent_whose_velocity_is_unkno
 
 def test_safety_filter_keeps_its_jitter_further_from_a_jittering_agent():
     """nexus_5's car boxes jump ~0.7 m towards the robot and back between two 0.4 s forecast samples; a
-    perfect forecast passes 0.4 m clear of the disc, the filter with the car's observed jitter does not."""
+    perfect forecast passes 0.4 m clear of the disc, the filter with the car's observed jitter (beyond the
+    usual wobble) does not."""
     from testbed.control.base import Forecast
     from testbed.control.safety import SafetyFilter
     from testbed.scenario.spec import RobotLimits
@@ -155,7 +156,8 @@ def test_safety_filter_keeps_its_jitter_further_from_a_jittering_agent():
     obs = _observe(7.0, robot, car[:1], [[0.0, 0.0]], [35], radius=1.2)
     f = SafetyFilter()
     assert f.filter((1.0, 0.0), obs, fc, lim, 0.1)[1] == ""
-    assert f.filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([0.7]))[1]
-    assert SafetyFilter(max_jitter_margin_m=0.2).filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([0.7]))[1] == ""
+    assert f.filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([1.0]))[1]  # 0.7 m above the 0.3 m deadband
+    assert f.filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([0.3]))[1] == ""  # a box's usual wobble
+    assert SafetyFilter(max_jitter_margin_m=0.2).filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([1.0]))[1] == ""
     # a deadband at the usual box wobble: 0.7 m of jitter still counts 0.4 m, a walker's 0.2 m nothing
     np.testing.assert_allclose(SafetyFilter(jitter_deadband_m=0.3).jitter_margin(np.array([0.7, 0.2, np.nan])), [0.4, 0.0, 0.0])
