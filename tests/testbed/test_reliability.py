@@ -61,8 +61,14 @@ def _cmd(out, workers, episodes=EPISODES, extra=()):
 
 
 def _lines(out):
+    """The complete records so far: the run may be writing the last line while we read (a line is
+    complete once its newline is written)."""
     path = out / "episodes.jsonl"
-    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.exists() else []
+    if not path.exists():
+        return []
+    text = path.read_text()
+    complete = text if text.endswith("\n") else text[: text.rfind("\n") + 1]
+    return [json.loads(x) for x in complete.splitlines() if x.strip()]
 
 
 def _wait_for(out, n, proc, timeout=240):
