@@ -53,10 +53,9 @@ class AgentTracker:
       positions over the last ``window_s``. SDD's hand-drawn boxes wobble: over 2 s this is 0.15-0.2 m
       for the median walker or biker (0.1 s steps), and 0.4-1.4 m for nexus_5's car boxes, which jump
       towards the robot and back between two 0.4 s forecast samples. No forecast at 0.4 s can show such
-      a jump, so the safety filter keeps that much more distance from the agent. It says how noisy the
-      agent's track is, not where it goes, so it does not lend a forecaster the observed velocity; but
-      as a margin on every agent it also covers part of a stale or poor forecast (the README's issue 13
-      section says what it did to ``static``)."""
+      a jump, so the safety filter keeps more distance from the agent, for the jitter above its deadband
+      (``SafetyFilter.jitter_deadband_m``). It says how noisy the agent's track is, not where it goes, so
+      it does not lend a forecaster the observed velocity."""
 
     def __init__(self, window_s: float = 2.0) -> None:
         self.window_s = window_s
@@ -146,22 +145,20 @@ class SafetyFilter:
             reach.append(np.repeat(r[:, None], prob.shape[1], axis=1)[keep])
             unknown.append(np.zeros(int(keep.sum()), bool))
         obs = np.asarray(observation.agent_positions, float).reshape(-1, 2)
-        ids = observation.agent_ids
         has_fc = np.zeros(len(obs), bool)
         has_fc[: min(len(valid), len(obs))] = valid[: len(obs)]
         alone = np.isfinite(obs).all(axis=1) & ~has_fc
         if alone.any():
             new = np.zeros(len(obs), bool) if first_sight is None else np.asarray(first_sight, bool)[: len(obs)]
             vel = np.nan_to_num(np.asarray(observation.agent_velocities, float).reshape(-1, 2))
-            rows = np.flatnonzero(alone)
-            ghost = np.flatnonzero(alone & new)  # velocity unknown: one partner per direction of GHOST_DIRECTIONS
-            rows = np.concatenate([rows[~new[rows]], np.repeat(ghost, len(GHOST_DIRECTIONS))])
-            v = np.concatenate([vel[rows[: len(rows) - len(ghost) * len(GHOST_DIRECTIONS)]],
-                                np.tile(self.unknown_speed_mps * GHOST_DIRECTIONS, (len(ghost), 1))])
+            known, ghost = np.flatnonzero(alone & ~new), np.flatnonzero(alone & new)
+            n_dir = len(GHOST_DIRECTIONS)  # velocity unknown: one partner per heading
+            rows = np.concatenate([known, np.repeat(ghost, n_dir)])
+            v = np.concatenate([vel[known], np.tile(self.unknown_speed_mps * GHOST_DIRECTIONS, (len(ghost), 1))])
             pos.append(obs[rows][:, None] + v[:, None] * t[None, :, None])
             grow = np.minimum(self.max_speed_margin_m, np.linalg.norm(v, axis=1) * forecast.dt_s / 4)
             reach.append(np.asarray(observation.agent_radius_m, float)[rows] + grow + jitter[rows])
-            unknown.append(np.arange(len(rows)) >= len(rows) - len(ghost) * len(GHOST_DIRECTIONS))
+            unknown.append(np.repeat([False, True], [len(known), len(ghost) * n_dir]))
         if not pos:
             return np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, bool)
         return np.concatenate(pos), np.concatenate(reach) + robot_radius_m + self.margin_m, np.concatenate(unknown)
