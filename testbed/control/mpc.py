@@ -69,9 +69,7 @@ class MPCController(PathTracking):
         self.limits = RobotLimits()
         self.dt_s = 0.1
         self._init_path_tracking()
-        self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s,
-                                   unknown_speed_mps=o.safety_unknown_speed_mps, max_jitter_margin_m=o.safety_max_jitter_m,
-                                   jitter_deadband_m=o.safety_jitter_deadband_m, enabled=o.safety_filter)
+        self.safety = SafetyFilter.from_options(o)
         self._tracker = AgentTracker()
         self._reset_state()
 

@@ -22,6 +22,7 @@ avoidable; this filter is what makes a controller respect it with its forecast.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -162,6 +163,14 @@ class SafetyFilter:
         if not pos:
             return np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, bool)
         return np.concatenate(pos), np.concatenate(reach) + robot_radius_m + self.margin_m, np.concatenate(unknown)
+
+    @classmethod
+    def from_options(cls, options: Any) -> "SafetyFilter":
+        """The filter a controller's options ask for (``MPCOptions`` / ``SamplingOptions``: the ``safety_*`` fields)."""
+        o = options
+        return cls(o.safety_probability_floor, o.safety_horizon_s, unknown_speed_mps=o.safety_unknown_speed_mps,
+                   max_jitter_margin_m=o.safety_max_jitter_m, jitter_deadband_m=o.safety_jitter_deadband_m,
+                   enabled=o.safety_filter)
 
     def jitter_margin(self, jitter_m: np.ndarray) -> np.ndarray:
         """The extra reach [M] for the agents' observed jitter above ``jitter_deadband_m`` (capped at

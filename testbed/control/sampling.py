@@ -98,7 +98,7 @@ class SamplingOptions:
             "proximity_length_m": (0.0, 10.0, True), "min_slack_weight": (0.0, 1.0, True),
             "safety_probability_floor": (0.0, 1.0, False), "safety_horizon_s": (0.1, 10.0, False),
             "safety_unknown_speed_mps": (0.0, 20.0, False), "safety_max_jitter_m": (0.0, 5.0, False),
-            "safety_jitter_deadband_m": (0.0, 5.0, False),
+            "safety_jitter_deadband_m": (0.0, 5.0, False), "stuck_s": (0.1, inf, True),
         })  # fmt: skip
         if self.samples < self.lattice_speeds * self.lattice_turns + 1:
             raise ValueError(f"SamplingOptions.samples = {self.samples} must be >= lattice_speeds × lattice_turns + 1 "
@@ -119,9 +119,7 @@ class SamplingController(PathTracking):
         o = self.options
         self.t_s = o.step_s * np.arange(1, o.horizon_steps + 1)
         self.limits, self.dt_s = RobotLimits(), 0.1
-        self.safety = SafetyFilter(o.safety_probability_floor, o.safety_horizon_s,
-                                   unknown_speed_mps=o.safety_unknown_speed_mps, max_jitter_margin_m=o.safety_max_jitter_m,
-                                   jitter_deadband_m=o.safety_jitter_deadband_m, enabled=o.safety_filter)
+        self.safety = SafetyFilter.from_options(o)
         self._tracker = AgentTracker()
         self._init_path_tracking()
         self._reset_state()
