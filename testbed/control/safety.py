@@ -51,8 +51,8 @@ class AgentTracker:
       braking in that very step (quad_0 in the 1000-episode headline). Agents present at the episode's
       first step count as known: their velocity comes from the logged history.
     * **Jitter.** The largest second difference |p(k) − 2 p(k−1) + p(k−2)| of the agent's observed
-      positions over the last ``window_s``. SDD's hand-drawn boxes wobble: over 2 s this is 0.15-0.2 m
-      for the median walker or biker (0.1 s steps), and 0.4-1.4 m for nexus_5's car boxes, which jump
+      positions over the last ``window_s``. SDD's hand-drawn boxes wobble: over 2 s this is ~0.2 m
+      for the median walker or biker (0.1 s steps), and up to 0.7 m (p90) / 1.4 m (p99) for nexus_5's car boxes, which jump
       towards the robot and back between two 0.4 s forecast samples. No forecast at 0.4 s can show such
       a jump, so the safety filter keeps more distance from the agent, for the jitter above its deadband
       (``SafetyFilter.jitter_deadband_m``). It says how noisy the agent's track is, not where it goes, so
@@ -104,7 +104,7 @@ class SafetyFilter:
     step it is first seen (``first_sight``) it may move at ``unknown_speed_mps`` in any direction (8
     headings): the filter then lets the robot go on only if it could still brake clear of such an agent. Each agent's
     reach also grows by its observed ``jitter`` (``AgentTracker``) above ``jitter_deadband_m``, at most
-    ``max_jitter_margin_m``. The deadband (0.3 m, about the p90 wobble of SDD's walker and biker boxes over 2 s
+    ``max_jitter_margin_m``. The deadband (0.3 m, between the p90 wobble of SDD's walker (0.26 m) and biker (0.38 m) boxes over 2 s
     on the non-test videos) keeps the margin for the agents that jump, such as nexus_5's car boxes; without it
     every agent was widened by its wobble, which hid part of a poor forecast (``static``'s at-fault rate fell
     from 0.90 to 0.68 on the headline crossings)."""
