@@ -19,7 +19,7 @@ import numpy as np
 from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
 
 __all__ = ["FORECAST_DT_S", "HISTORY_STEPS", "HORIZON_STEPS", "Forecaster", "ForecasterError", "LoggedFutureForecaster",
-           "Prediction", "SceneContext", "SceneFreeForecaster", "HasCheckpointId", "safe_predict", "validate_prediction"]
+           "Prediction", "SceneContext", "SceneFreeForecaster", "ClassAwareForecaster", "HasCheckpointId", "safe_predict", "validate_prediction"]
 
 
 @dataclass(frozen=True)
@@ -93,6 +93,13 @@ class SceneFreeForecaster:
     """Declares that ``predict`` ignores the scene: callers may pass ``scene=None`` and skip loading it."""
 
 
+class ClassAwareForecaster:
+    """Declares that ``predict`` also takes the agents' classes, ``predict(history, scene, classes=...)``
+    with ``classes`` str [N] SDD labels (``Pedestrian``, ``Biker``, ``Skater``, ``Cart``, ``Car``,
+    ``Bus``). Callers that know the classes (the testbed loop, ``forecaster eval --agent-class``)
+    pass them through :func:`safe_predict`; without them the forecaster must assume pedestrians."""
+
+
 @runtime_checkable
 class HasCheckpointId(Protocol):
     """A forecaster that names what its output depends on (weights, fitted parameters) as a short digest."""
@@ -132,9 +139,10 @@ def validate_prediction(pred: Any, num_agents: int, name: str, k: int | None = N
 
 
 def safe_predict(forecaster: Forecaster, history: np.ndarray, scene: SceneContext | None, k: int | None = None,
-                 future: np.ndarray | None = None) -> Prediction:
+                 future: np.ndarray | None = None, classes: np.ndarray | None = None) -> Prediction:
     """Call ``predict`` (or, for a declared oracle, ``predict_with_future``) and validate; any exception
-    becomes a ForecasterError naming the forecaster. ``future`` is used only by ``LoggedFutureForecaster``s."""
+    becomes a ForecasterError naming the forecaster. ``future`` is used only by ``LoggedFutureForecaster``s,
+    ``classes`` (str [N]) only by ``ClassAwareForecaster``s."""
     name = getattr(forecaster, "name", type(forecaster).__name__)
     try:
         if isinstance(forecaster, LoggedFutureForecaster):
@@ -142,6 +150,8 @@ def safe_predict(forecaster: Forecaster, history: np.ndarray, scene: SceneContex
                 raise ForecasterError(f"forecaster {name!r} is an oracle and needs the logged future, which this caller "
                                       f"does not have (synthetic crowds have none)")
             pred = forecaster.predict_with_future(history, scene, future)
+        elif isinstance(forecaster, ClassAwareForecaster) and classes is not None:
+            pred = forecaster.predict(history, scene, classes=classes)  # type: ignore[call-arg]
         else:
             pred = forecaster.predict(history, scene)
     except ForecasterError:

@@ -146,7 +146,7 @@ def _cmd_ablate(args: argparse.Namespace) -> int:
 
     from forecaster.data import load_samples
     from forecaster.evaluate import format_table
-    from forecaster.models.p2t.ablate import VARIANTS, run_ablation, seeded_subset, unseen_scenes
+    from forecaster.models.p2t.ablate import default_variants, run_ablation, seeded_subset, unseen_scenes
 
     torch.set_num_threads(args.threads)
     samples = load_samples(args.split, args.csv, args.data)
@@ -154,7 +154,7 @@ def _cmd_ablate(args: argparse.Namespace) -> int:
         samples = unseen_scenes(samples, args.data)
     samples = seeded_subset(samples, args.n, args.seed)
     results = run_ablation(samples, args.data, k=args.k, seed=args.seed, weights=args.weights,
-                           variants=tuple(args.variants or VARIANTS))
+                           variants=tuple(args.variants or default_variants(samples)))
     print(format_table(results))
     if args.json:
         Path(args.json).write_text(json.dumps([r.as_dict() for r in results], indent=2) + "\n")
@@ -220,7 +220,7 @@ def _add_train(sub) -> None:
     sp.add_argument("target", choices=("p2t", "p2t-goal", "p2t-reward", "p2t-generator"),
                     help="p2t: every stage from scratch with the committed config (forecaster/models/p2t/train_p2t.json)")
     sp.add_argument("--config", default=None, help="p2t: pipeline config (default forecaster/models/p2t/train_p2t.json)")
-    sp.add_argument("--stages", nargs="+", default=None, choices=("goal", "reward", "generator_stage12", "generator_stage3"),
+    sp.add_argument("--stages", nargs="+", default=None, choices=("goal", "reward", "generator_stage12", "generator_stage3", "generator_classes"),
                     help="p2t: run only these stages (default: all, in order; finished ones are skipped)")
     sp.add_argument("--epochs", type=int, default=8)
     sp.add_argument("--out", default=None, help="weights file (default forecaster/weights/p2t_<goal|reward|generator>.pt)")

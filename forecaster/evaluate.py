@@ -63,7 +63,7 @@ def predict_samples(forecaster: Forecaster, samples: TrajnetSamples, data: str |
         ctx = scene_context(scene, data) if needs_scene else None
         for s in range(0, len(idx), batch_size):
             b = idx[s:s + batch_size]
-            pred = safe_predict(forecaster, hist_m[b], ctx, future=samples.future_m[b])
+            pred = safe_predict(forecaster, hist_m[b], ctx, future=samples.future_m[b], classes=samples.classes[b])
             mpp = samples.meters_per_pixel[b][:, None, None, None]
             for j, i in enumerate(b):
                 out_traj[i] = pred.trajectories[j] / mpp[j]

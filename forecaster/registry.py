@@ -37,6 +37,8 @@ _REGISTRY: dict[str, RegistryEntry] = {
                             "the logged future (evaluation/closed-loop upper bracket; a LoggedFutureForecaster)", True),
     "p2t": RegistryEntry("forecaster.models:make_p2t",
                          "seed paper: goal heatmap + max-ent IRL reward + grid plans + attention-GRU generator, 200 roll-outs k-means'd to K"),
+    "p2t-pedestrian": RegistryEntry("forecaster.models:make_p2t_pedestrian",
+                                    "p2t with every agent forecast as a pedestrian (the ablation of its class input)"),
 }
 
 

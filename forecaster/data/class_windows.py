@@ -2,9 +2,11 @@
 
 A window is 20 consecutive boxes of one track at the TrajNet step (12 raw frames = 0.4 s; 8
 observed + 12 future), box centres in reference-image pixels, no lost box; windows of one track
-do not overlap. ``python -m forecaster.data.class_windows --videos gates_8 --out DIR`` writes one
-TrajNet CSV per class (``DIR/<class>.csv``, readable by ``forecaster eval --csv``). Build evaluation
-sets only from validation videos and training windows only from train videos.
+do not overlap (``--stride`` steps between window starts: 20 by default; training sets use fewer, so
+windows overlap). ``python -m forecaster.data.class_windows --videos gates_8 --out DIR`` writes one
+TrajNet CSV per class (``DIR/<class>.csv``, with the class in the ``label`` column, readable by
+``forecaster eval --csv``). Build evaluation sets only from validation videos and training windows only
+from train videos.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from forecaster.data.annotations import LABELS, load_annotations
-from forecaster.data.trajnet import CSV_COLUMNS, FRAME_STEP, WINDOW
+from forecaster.data.trajnet import CSV_COLUMNS, FRAME_STEP, LABEL_COLUMN, WINDOW
 
 
 def class_windows(scene_id: str, data: str | Path | None = None, stride: int = WINDOW) -> dict[str, list[tuple[int, np.ndarray, np.ndarray]]]:
@@ -41,13 +43,14 @@ def class_windows(scene_id: str, data: str | Path | None = None, stride: int = W
     return out
 
 
-def write_class_csvs(videos: list[str], out_dir: str | Path, data: str | Path | None = None) -> dict[str, int]:
+def write_class_csvs(videos: list[str], out_dir: str | Path, data: str | Path | None = None,
+                     stride: int = WINDOW) -> dict[str, int]:
     """One TrajNet CSV per class with windows from ``videos``; returns {class: windows}."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     per: dict[str, list] = {lab: [] for lab in LABELS}
     for v in videos:
-        for lab, ws in class_windows(v, data).items():
+        for lab, ws in class_windows(v, data, stride).items():
             per[lab] += [(v, *w) for w in ws]
     counts = {}
     for lab, ws in per.items():
@@ -56,10 +59,10 @@ def write_class_csvs(videos: list[str], out_dir: str | Path, data: str | Path | 
             continue
         with open(out_dir / f"{lab.lower()}.csv", "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(CSV_COLUMNS)
+            w.writerow((*CSV_COLUMNS, LABEL_COLUMN))
             for meta, (video, tid, frames, xy) in enumerate(ws):
                 for fr, (x, y) in zip(frames, xy):
-                    w.writerow([meta, video, tid, int(fr), f"{x:.2f}", f"{y:.2f}"])
+                    w.writerow([meta, video, tid, int(fr), f"{x:.2f}", f"{y:.2f}", lab])
     return counts
 
 
@@ -68,8 +71,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--videos", nargs="+", required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--data", default=None)
+    p.add_argument("--stride", type=int, default=WINDOW, help="steps between window starts (20: no overlap)")
     a = p.parse_args(argv)
-    print(write_class_csvs(a.videos, a.out, a.data), file=sys.stdout)
+    if a.stride < 1:
+        p.error(f"--stride must be >= 1, got {a.stride}")
+    print(write_class_csvs(a.videos, a.out, a.data, a.stride), file=sys.stdout)
     return 0
 
 

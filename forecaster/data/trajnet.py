@@ -2,7 +2,9 @@
 
 Accepts the shipped split (``trajnet/{train,test}_trajnet.{npz,csv}``) or any CSV with
 columns ``metaId,sceneId,trackId,frame,x,y`` (pixels of the scene's reference image,
-raw 30 fps frame numbers), so new evaluation sets can be plugged in.
+raw 30 fps frame numbers), so new evaluation sets can be plugged in. An optional 7th column
+``label`` gives each window's agent class (an SDD label, e.g. ``Biker``; the same on every row of a
+window); without it every window is a pedestrian, as in TrajNet.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from forecaster.data.scales import load_scales
 WINDOW = HISTORY_STEPS + HORIZON_STEPS
 FRAME_STEP = 12
 CSV_COLUMNS = ("metaId", "sceneId", "trackId", "frame", "x", "y")
+LABEL_COLUMN = "label"  # optional 7th column: the window's agent class
 
 # Validation split: whole train videos (~15% of train), so it measures generalisation to
 # unseen scenes as test does. Every model/hyper-parameter choice is made on it.
@@ -50,6 +53,7 @@ class TrajnetSamples:
         xy_px: float [N, 20, 2] pixels of the reference image.
         meters_per_pixel: float [N] per-scene scale.
         source: where the samples came from (file path).
+        agent_class: str [N] SDD label of each window, or None: all pedestrians (TrajNet).
     """
 
     meta_id: np.ndarray
@@ -59,6 +63,7 @@ class TrajnetSamples:
     xy_px: np.ndarray
     meters_per_pixel: np.ndarray
     source: str
+    agent_class: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.meta_id.shape[0])
@@ -92,7 +97,13 @@ class TrajnetSamples:
         return TrajnetSamples(
             self.meta_id[mask], self.scene_id[mask], self.track_id[mask], self.frames[mask],
             self.xy_px[mask], self.meters_per_pixel[mask], self.source,
+            None if self.agent_class is None else self.agent_class[mask],
         )
+
+    @property
+    def classes(self) -> np.ndarray:
+        """str [N] agent class of each window (``Pedestrian`` where the file gave none)."""
+        return np.full(len(self), "Pedestrian") if self.agent_class is None else self.agent_class
 
 
 def _check_windows(path: str, meta: np.ndarray, frames: np.ndarray) -> None:
@@ -105,7 +116,8 @@ def _check_windows(path: str, meta: np.ndarray, frames: np.ndarray) -> None:
         )
 
 
-def _assemble(path: str, meta_rows, scene_rows, track_rows, frame_rows, xy_rows, root: Path | None, scales=None) -> TrajnetSamples:
+def _assemble(path: str, meta_rows, scene_rows, track_rows, frame_rows, xy_rows, root: Path | None, scales=None,
+              label_rows=None) -> TrajnetSamples:
     order = np.lexsort((frame_rows, meta_rows))
     meta_rows, frame_rows = meta_rows[order], frame_rows[order]
     scene_rows, track_rows, xy_rows = scene_rows[order], track_rows[order], xy_rows[order]
@@ -131,7 +143,22 @@ def _assemble(path: str, meta_rows, scene_rows, track_rows, frame_rows, xy_rows,
     return TrajnetSamples(
         meta_id=uniq.astype(np.int64), scene_id=scene_id.astype(str), track_id=track_rows.reshape(n, WINDOW)[:, 0].astype(np.int64),
         frames=frames.astype(np.int64), xy_px=xy_rows.reshape(n, WINDOW, 2).astype(np.float64), meters_per_pixel=mpp, source=path,
+        agent_class=None if label_rows is None else _window_labels(path, uniq, label_rows[order].reshape(n, WINDOW)),
     )
+
+
+def _window_labels(path: str, meta: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """str [N] one SDD label per window; a window with two labels or an unknown one raises, naming it."""
+    from forecaster.data.annotations import LABELS
+
+    odd = np.nonzero(np.any(labels != labels[:, :1], axis=1))[0]
+    if odd.size:
+        i = int(odd[0])
+        raise TrajnetFormatError(f"{path}: metaId {int(meta[i])} has several labels {sorted(set(labels[i]))}; expected one per window")
+    unknown = sorted(set(labels[:, 0].tolist()) - set(LABELS))
+    if unknown:
+        raise TrajnetFormatError(f"{path}: label(s) {unknown} are not SDD classes; expected one of {', '.join(LABELS)}")
+    return labels[:, 0].astype(str)
 
 
 def read_trajnet_csv(path: str | Path, root: Path | None = None) -> TrajnetSamples:
@@ -148,7 +175,8 @@ def read_trajnet_csv(path: str | Path, root: Path | None = None) -> TrajnetSampl
         i = int(np.nonzero(~np.isfinite(xy).all(axis=1))[0][0])
         raise TrajnetFormatError(f"{path}: line {lines[i]}: x,y must be finite, got {rows[i][4:]}")
     scene = np.array([s.strip() for s in cols[1]], dtype=object)
-    return _assemble(str(path), meta, scene, track, frame, xy, root)
+    label = np.array([s.strip() for s in cols[6]], dtype=object) if len(cols) > len(CSV_COLUMNS) else None
+    return _assemble(str(path), meta, scene, track, frame, xy, root, label_rows=label)
 
 
 def _csv_rows(path: Path) -> tuple[list[list[str]], list[int]]:
@@ -159,8 +187,10 @@ def _csv_rows(path: Path) -> tuple[list[list[str]], list[int]]:
         reader = csv.reader(fh)
         try:
             header = next(reader, None)
-            if header is None or tuple(h.strip() for h in header) != CSV_COLUMNS:
-                raise TrajnetFormatError(f"{path}: line 1: header {header}, expected {','.join(CSV_COLUMNS)}")
+            names = None if header is None else tuple(h.strip() for h in header)
+            if names not in (CSV_COLUMNS, (*CSV_COLUMNS, LABEL_COLUMN)):
+                raise TrajnetFormatError(f"{path}: line 1: header {header}, expected {','.join(CSV_COLUMNS)}"
+                                         f" (and optionally ,{LABEL_COLUMN})")
             for r in reader:
                 if any(f.strip() for f in r):
                     rows.append(r)
@@ -169,9 +199,9 @@ def _csv_rows(path: Path) -> tuple[list[list[str]], list[int]]:
             raise TrajnetFormatError(f"{path}: line {reader.line_num + 1}: not a text CSV ({exc})") from None
     if not rows:
         raise TrajnetFormatError(f"{path}: no data rows after the header")
-    bad = [i for i, r in enumerate(rows) if len(r) != len(CSV_COLUMNS)]
+    bad = [i for i, r in enumerate(rows) if len(r) != len(names)]
     if bad:
-        raise TrajnetFormatError(f"{path}: line {lines[bad[0]]}: {len(rows[bad[0]])} fields, expected 6 ({','.join(CSV_COLUMNS)})")
+        raise TrajnetFormatError(f"{path}: line {lines[bad[0]]}: {len(rows[bad[0]])} fields, expected {len(names)} ({','.join(names)})")
     return rows, lines
 
 

@@ -12,4 +12,11 @@ def make_p2t(k: int = 20, seed: int = 0, **kwargs):
     return P2TForecaster(k=k, seed=seed, **kwargs)
 
 
-__all__ = ["ConstantVelocity", "ConstantVelocityNoise", "Oracle", "Static", "make_p2t"]
+def make_p2t_pedestrian(k: int = 20, seed: int = 0, **kwargs):
+    """``p2t`` with its class input held at Pedestrian for every agent: the class input's ablation."""
+    f = make_p2t(k=k, seed=seed, use_classes=False, **kwargs)
+    f.name = "p2t-pedestrian"
+    return f
+
+
+__all__ = ["ConstantVelocity", "ConstantVelocityNoise", "Oracle", "Static", "make_p2t", "make_p2t_pedestrian"]

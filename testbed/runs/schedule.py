@@ -56,7 +56,7 @@ def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, rad
     hist = world.histories(ids, steps=HISTORY_STEPS, dt_s=FORECAST_DT_S)
     future = world.logged_future(ids, steps=HORIZON_STEPS, dt_s=FORECAST_DT_S) if isinstance(forecaster, LoggedFutureForecaster) else None
     t0 = time.perf_counter()
-    pred = safe_predict(forecaster, hist, ctx, future=future)
+    pred = safe_predict(forecaster, hist, ctx, future=future, classes=snap.classes[order])
     ms = (time.perf_counter() - t0) * 1000.0
     return Issued(ids, pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order], world.time_s, ms)
 

@@ -89,7 +89,7 @@ def test_num_threads_is_honoured(monkeypatch):
     seen = []
     f = P2TForecaster(rollouts=20, goals=5, num_threads=2)
     orig = f._predict
-    monkeypatch.setattr(f, "_predict", lambda h, s: (seen.append(torch.get_num_threads()), orig(h, s))[1])
+    monkeypatch.setattr(f, "_predict", lambda h, s, c=None: (seen.append(torch.get_num_threads()), orig(h, s, c))[1])
     prev = torch.get_num_threads()
     f.predict(histories(2), None)
     assert seen == [2] and torch.get_num_threads() == prev

@@ -113,18 +113,23 @@ def test_loop_and_eval_scene_context_are_equal(sdd_root):
 def test_committed_checkpoints_embed_the_pipeline_config_and_full_history():
     from forecaster.models.p2t.pipeline import load_pipeline_config, stage_config
     from forecaster.models.p2t.train import WEIGHTS_DIR
+    from forecaster.models.p2t.train_generator import normalised_train_config
 
     cfg = load_pipeline_config()
-    for stage in ("goal", "reward", "generator_stage12", "generator_stage3"):
+    for stage in ("goal", "reward", "generator_stage12", "generator_stage3", "generator_classes"):
         path = WEIGHTS_DIR / cfg[stage]["file"]
         assert path.stat().st_size < 20e6, path
         ck = torch.load(path, map_location="cpu", weights_only=False)
         sc = stage_config(stage, cfg[stage], WEIGHTS_DIR)
-        assert ck["train_config"] == sc.as_dict(), stage
+        saved = normalised_train_config(ck["train_config"]) if stage.startswith("generator") else ck["train_config"]
+        assert saved == sc.as_dict(), stage
         epochs = getattr(sc, "epochs", None) or (sc.ft_epochs if sc.init else sc.pre_epochs + sc.ft_epochs)
         assert len(ck["history"]) == epochs, stage
     gen = torch.load(WEIGHTS_DIR / "p2t_generator.pt", map_location="cpu", weights_only=False)
     assert [c["file"] for c in gen["init_chain"]] == ["p2t_generator_stage12.pt"] and len(gen["init_chain"][0]["history"]) == 8
+    cls = torch.load(WEIGHTS_DIR / "p2t_generator_classes.pt", map_location="cpu", weights_only=False)
+    assert [c["file"] for c in cls["init_chain"]] == ["p2t_generator_stage12.pt", "p2t_generator.pt"]
+    assert cls["config"]["classes"] == 6 and all("val_classes" in h for h in cls["history"])
 
 
 def test_ablate_cli_json_rows(sdd_root, tmp_path, capsys):

@@ -10,6 +10,8 @@ with the same sampling seed (so the random draws line up as far as the variant a
 * ``neutral-crop``: scene inputs replaced by the neutral crop (grey, all walkable, no labels).
 * ``z=0``: the generator's noise switched off.
 * ``no-plans``: every plan replaced by the start cell alone (the generator attends to nothing ahead).
+* ``no-class``: every agent given to the generator as a pedestrian (the class input's ablation; the
+  same as ``p2t`` on pedestrian-only sets such as TrajNet's).
 * ``cv-noise``: the baseline, for reference.
 """
 
@@ -29,7 +31,14 @@ VARIANTS: dict[str, dict] = {
     "neutral-crop": {"neutral_scene": True},
     "z=0": {"noise_scale": 0.0},
     "no-plans": {"ablation": "no_plans"},
+    "no-class": {"use_classes": False},
 }
+
+
+def default_variants(samples: TrajnetSamples) -> tuple[str, ...]:
+    """Every variant; ``no-class`` only where some window is not a pedestrian (elsewhere it is ``p2t``)."""
+    classy = samples.agent_class is not None and bool((samples.classes != "Pedestrian").any())
+    return tuple(v for v in VARIANTS if classy or v != "no-class")
 
 
 def seeded_subset(samples: TrajnetSamples, n: int, seed: int = 0) -> TrajnetSamples:

@@ -226,11 +226,12 @@ NEUTRAL_METERS_PER_PIXEL = 0.037  # typical SDD scale, used only when no scene i
 NEUTRAL_GREY = 128
 
 
-def neutral_grid_data(history_px: np.ndarray, meters_per_pixel: float, grid) -> GridData:
-    """GridData of agents without a scene: every crop is uniform grey, all walkable, no labels, inside."""
+def neutral_grid_data(history_px: np.ndarray, meters_per_pixel: float, grid, cell_scale: np.ndarray | None = None) -> GridData:
+    """GridData of agents without a scene: every crop is uniform grey, all walkable, no labels, inside.
+    ``cell_scale`` [N]: each agent's grid cell is this many times the grid's (None: 1)."""
     n = len(history_px)
     h, origin, heading = agent_frames(history_px)
-    cell = grid.cell_size_px(np.full(n, meters_per_pixel))
+    cell = grid.cell_size_px(np.full(n, meters_per_pixel)) * (1.0 if cell_scale is None else np.asarray(cell_scale, float))
     hist = world_to_local(h, origin, heading) / cell[:, None, None]
     crops = np.zeros((n, len(CHANNELS), grid.crop_size, grid.crop_size), np.uint8)
     crops[:, :3] = NEUTRAL_GREY

@@ -241,12 +241,13 @@ class FastDecoder:
         return out
 
     def __call__(self, hist: torch.Tensor, cv: torch.Tensor, agent: torch.Tensor, uidx: torch.Tensor,
-                 wp_xy: torch.Tensor, wp_f: torch.Tensor, mask: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """Trajectories [P, T, 2] of P roll-outs: agent [P] (row of hist/cv), uidx [P] (row of the distinct
-        way-point inputs wp_xy [U, L, 2], wp_f [U, L, F], mask [U, L])."""
+                 wp_xy: torch.Tensor, wp_f: torch.Tensor, mask: torch.Tensor, z: torch.Tensor,
+                 cls: torch.Tensor | None = None) -> torch.Tensor:
+        """Trajectories [P, T, 2] of P roll-outs: agent [P] (row of hist/cv/cls), uidx [P] (row of the distinct
+        way-point inputs wp_xy [U, L, 2], wp_f [U, L, F], mask [U, L]); cls [A] class indices or None."""
         g, H, A = self.g, self.h, self.a
         p = len(agent)
-        h_hist = g.encode_history(hist)
+        h_hist = g.encode_history(hist, cls)
         enc, summary = g.encode_waypoints(wp_xy, wp_f, mask)  # [U, L, 2w], [U, 2w]
         keys = g.att_e(enc) + g.att_rel(wp_xy)  # [U, L, a]
         proj = enc @ self.w_enc  # [U, L, 3h + 2]
@@ -327,13 +328,14 @@ def _unique_first(key: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.
 
 
 def decode_plans(dec: FastDecoder, gd_hist: np.ndarray, cv_cells: np.ndarray, feats: torch.Tensor, paths: torch.Tensor,
-                 size: int, z: torch.Tensor) -> torch.Tensor:
-    """Decoded roll-outs [B, M, 12, 2] of paths [B, M, L] (cells, agent frame)."""
+                 size: int, z: torch.Tensor, cls: np.ndarray | None = None) -> torch.Tensor:
+    """Decoded roll-outs [B, M, 12, 2] of paths [B, M, L] (cells, agent frame); ``cls`` [B] class indices or None."""
     b, m = paths.shape[:2]
     agent = torch.arange(b).repeat_interleave(m)
     up, ua, inv = distinct_paths(paths.reshape(b * m, -1), agent)
     xy, f, mask = waypoints_from_paths(up, feats, ua, size)
-    traj = dec(torch.from_numpy(gd_hist), torch.from_numpy(cv_cells).float(), agent, inv, xy, f, mask, z)
+    c = None if cls is None else torch.from_numpy(np.asarray(cls, np.int64))
+    traj = dec(torch.from_numpy(gd_hist), torch.from_numpy(cv_cells).float(), agent, inv, xy, f, mask, z, c)
     return traj.view(b, m, HORIZON_STEPS, 2)
 
 

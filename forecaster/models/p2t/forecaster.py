@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from forecaster.api import Prediction, SceneContext
+from forecaster.api import ClassAwareForecaster, Prediction, SceneContext
 from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
 from forecaster.checkpoint import load_checked
 from forecaster.digest import source_digest
@@ -31,13 +31,18 @@ from forecaster.models.p2t.dataset import (
     CHANNELS, MAX_PATH, NEUTRAL_METERS_PER_PIXEL, GridData, agent_frames, extract_crops, neutral_grid_data,
 )
 from forecaster.models.p2t.fast import ABLATIONS, FastDecoder, FastPlanner, RasterCache, decode_plans
-from forecaster.models.p2t.generator import GeneratorConfig, TrajectoryGenerator, waypoints_from_paths
+from forecaster.models.p2t.generator import GeneratorConfig, TrajectoryGenerator, class_index, waypoints_from_paths
 from forecaster.models.p2t.grid import local_to_world, rotation, world_to_local
 from forecaster.models.p2t.kmeans import kmeans
 from forecaster.models.p2t.plans import PlannerModels
 from forecaster.models.p2t.train import WEIGHTS_DIR
 
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "p2t_generator.pt"
+# Speed-normalised planning grid for the classes TrajNet lacks (see P2TForecaster.cell_scales): the
+# median speed of TrajNet train pedestrians over their 12 future steps (0.99 m/s, measured on train),
+# and a cap on the cell multiplier (4: 6 m cells, +-75 m).
+PEDESTRIAN_SPEED_MPS = 0.99
+MAX_CELL_SCALE = 4.0
 VI_TOL = 1e-3  # per-row early stop of soft value iteration (max |V_t - V_t-1|); see mdp.soft_value_iteration
 
 
@@ -57,8 +62,11 @@ def load_generator(path: str | Path = DEFAULT_WEIGHTS) -> tuple[TrajectoryGenera
     return model.eval(), planner, ck
 
 
-class P2TForecaster:
+class P2TForecaster(ClassAwareForecaster):
     """Registered as ``p2t`` (lazily, in forecaster/models/__init__.py).
+
+    Agent classes (``predict(..., classes=...)``) reach the generator when its checkpoint has a class
+    input (``GeneratorConfig.classes``); otherwise, and without ``classes``, every agent is a pedestrian.
 
     Attributes: k (modes), seed, rollouts (decoded roll-outs per agent, clustered to k), goals
     (sampled goals per agent; rollouts/goals roll-outs each), kmeans_iters, noise_scale (std of z),
@@ -69,7 +77,8 @@ class P2TForecaster:
     :func:`~forecaster.models.p2t.mdp.soft_value_iteration`), legacy (run the frozen pre-issue-15
     implementation, :mod:`forecaster.models.p2t.legacy`, for benchmarks and tests), ablation and
     neutral_scene (``forecaster ablate p2t``: see :meth:`~forecaster.models.p2t.fast.FastPlanner.plan`;
-    neutral_scene ignores the scene context and uses the neutral crop)."""
+    neutral_scene ignores the scene context and uses the neutral crop), use_classes (False: every
+    agent is a pedestrian whatever the caller says; the class input's ablation, ``p2t-pedestrian``)."""
 
     name = "p2t"
     needs_scene = True
@@ -77,12 +86,12 @@ class P2TForecaster:
     def __init__(self, k: int = 20, seed: int = 0, rollouts: int = 200, goals: int = 20, kmeans_iters: int = 5,
                  noise_scale: float = 1.0, weights: str | Path | None = None, chunk: int = 64,
                  num_threads: int | None = 1, vi_tol: float | None = VI_TOL, legacy: bool = False,
-                 ablation: str = "none", neutral_scene: bool = False):
+                 ablation: str = "none", neutral_scene: bool = False, use_classes: bool = True):
         if k < 1 or rollouts < k or goals < 1:
             raise ValueError(f"p2t: need k >= 1, rollouts >= k and goals >= 1 (got k={k}, rollouts={rollouts}, goals={goals})")
         if ablation not in ABLATIONS or (legacy and (ablation != "none" or neutral_scene)):
             raise ValueError(f"p2t: ablation must be one of {ABLATIONS} (not with legacy=True), got {ablation!r}")
-        self.ablation, self.neutral_scene = ablation, neutral_scene
+        self.ablation, self.neutral_scene, self.use_classes = ablation, neutral_scene, use_classes
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"p2t: num_threads must be >= 1 or None, got {num_threads}")
         self.k, self.seed, self.rollouts, self.goals = k, seed, rollouts, min(goals, rollouts)
@@ -99,7 +108,8 @@ class P2TForecaster:
         self.params = {"k": k, "seed": seed, "rollouts": rollouts, "goals": self.goals, "kmeans_iters": kmeans_iters,
                        "noise_scale": noise_scale, "vi_tol": vi_tol, **({"legacy": True} if legacy else {}),
                        **({"ablation": ablation} if ablation != "none" else {}),
-                       **({"neutral_scene": True} if neutral_scene else {})}
+                       **({"neutral_scene": True} if neutral_scene else {}),
+                       **({} if use_classes else {"use_classes": False})}
 
     def checkpoint_id(self) -> str:
         """Digest of the generator checkpoint (it embeds the goal/reward planner snapshot), the inference
@@ -109,25 +119,31 @@ class P2TForecaster:
         return source_digest(type(self), self.checkpoint_path, fast.__file__, extra=repr(sorted(self.params.items())))
 
     # -- scene + history -> grid data -------------------------------------------------------------
-    def grid_data(self, history_m: np.ndarray, scene: SceneContext | None) -> tuple[GridData, float]:
-        """(GridData, metres per pixel) for histories [N, 8, 2] m; crops cut from the scene context."""
+    def grid_data(self, history_m: np.ndarray, scene: SceneContext | None,
+                  cell_scale: np.ndarray | None = None) -> tuple[GridData, float]:
+        """(GridData, metres per pixel) for histories [N, 8, 2] m; crops cut from the scene context;
+        ``cell_scale`` [N] multiplies each agent's grid cell (None: 1)."""
         mpp = float(scene.meters_per_pixel) if scene is not None else NEUTRAL_METERS_PER_PIXEL
         hist_px = history_m / mpp
         n = len(hist_px)
-        if scene is None or scene.image is None:
-            return neutral_grid_data(hist_px, mpp, self.grid), mpp
+        gd = neutral_grid_data(hist_px, mpp, self.grid, cell_scale)
+        if scene is None or scene.image is None or not n:
+            return gd, mpp
         # as build_grid_data, but the crops come from cached scene rasters (build_grid_data resizes the
-        # whole scene image on every call)
-        gd = neutral_grid_data(hist_px, mpp, self.grid)
+        # whole scene image on every call); one raster scale per distinct cell size
         gd.scene_id = np.array([scene.scene_id] * n)
-        rasters = self._rasters.get(scene, float(gd.cell_px[0]) / self.grid.crop_per_cell) if n else None
-        gd.crops = extract_crops(rasters, gd.origin_px, gd.heading, self.grid.crop_size) if n else gd.crops
+        for c in np.unique(gd.cell_px):
+            rows = np.nonzero(gd.cell_px == c)[0]
+            rasters = self._rasters.get(scene, float(c) / self.grid.crop_per_cell)
+            gd.crops[rows] = extract_crops(rasters, gd.origin_px[rows], gd.heading[rows], self.grid.crop_size)
         return gd, mpp
 
     # -- the model --------------------------------------------------------------------------------
     @torch.inference_mode()
-    def sample_candidates(self, gd: GridData, cv_cells: np.ndarray, gen: torch.Generator, uniform: bool = False) -> torch.Tensor:
-        """Decoded roll-outs [N, rollouts, 12, 2] (cells, agent frame); ``uniform``: all crops are the same."""
+    def sample_candidates(self, gd: GridData, cv_cells: np.ndarray, gen: torch.Generator, uniform: bool = False,
+                          cls: np.ndarray | None = None) -> torch.Tensor:
+        """Decoded roll-outs [N, rollouts, 12, 2] (cells, agent frame); ``uniform``: all crops are the same;
+        ``cls`` [N] class indices (None: pedestrians)."""
         per_goal = -(-self.rollouts // self.goals)
         m = self.rollouts
         out = []
@@ -139,21 +155,40 @@ class P2TForecaster:
                                                    ablation=self.ablation)
             paths = paths[:, :m]
             z = torch.randn((len(crops) * m, self.generator.cfg.noise), generator=gen) * self.noise_scale
-            out.append(decode_plans(self._decoder, gd.hist[s:e], cv_cells[s:e], feats, paths, self.grid.size, z))
+            out.append(decode_plans(self._decoder, gd.hist[s:e], cv_cells[s:e], feats, paths, self.grid.size, z,
+                                    None if cls is None else cls[s:e]))
         return torch.cat(out) if out else torch.zeros((0, m, HORIZON_STEPS, 2))
 
-    def predict(self, history: np.ndarray, scene: SceneContext | None) -> Prediction:
+    def predict(self, history: np.ndarray, scene: SceneContext | None, classes: np.ndarray | None = None) -> Prediction:
         h = np.asarray(history, dtype=float)
         if h.ndim != 3 or h.shape[1:] != (HISTORY_STEPS, 2):
             raise ValueError(f"history must be [N, {HISTORY_STEPS}, 2] metres, got shape {h.shape}")
+        cls = None
+        if classes is not None and self.use_classes:
+            cls = class_index(classes)
+            if cls.shape != (len(h),):
+                raise ValueError(f"classes must be [N] = [{len(h)}] class names, got {len(cls)}")
         with torch_threads(self.num_threads):
             if self.legacy:
                 from forecaster.models.p2t.legacy import legacy_predict
 
                 return legacy_predict(self, h, scene)
-            return self._predict(h, None if self.neutral_scene else scene)
+            return self._predict(h, None if self.neutral_scene else scene, cls)
 
-    def _predict(self, h: np.ndarray, scene: SceneContext | None) -> Prediction:
+    def cell_scales(self, history_m: np.ndarray, cls: np.ndarray | None) -> np.ndarray | None:
+        """Grid cell multiplier [N] per agent (None: all 1): the class input of the planner.
+
+        Goal model, reward and generator learned pedestrians on 1.5 m cells. A biker at 4 m/s would
+        leave that grid and get pedestrian goals; planned on cells scaled by its speed over a
+        pedestrian's (``PEDESTRIAN_SPEED_MPS``, clipped to [1, ``MAX_CELL_SCALE``]) its history and
+        future span as many cells as a pedestrian's, and the models see the motion they were trained on.
+        Pedestrians (and agents of unknown class) keep the 1.5 m grid, so TrajNet results are unchanged."""
+        if cls is None:
+            return None
+        speed = np.linalg.norm(np.nan_to_num(fit_velocity(history_m, 4)), axis=-1)
+        return np.where(cls == 0, 1.0, np.clip(speed / PEDESTRIAN_SPEED_MPS, 1.0, MAX_CELL_SCALE))
+
+    def _predict(self, h: np.ndarray, scene: SceneContext | None, cls: np.ndarray | None = None) -> Prediction:
         n = len(h)
         traj = np.zeros((n, self.k, HORIZON_STEPS, 2))
         prob = np.full((n, self.k), 1.0 / self.k)
@@ -165,7 +200,7 @@ class P2TForecaster:
             return Prediction(traj, prob)
         gen = torch.Generator().manual_seed(self.seed)
         hm = h[ok]
-        gd, mpp = self.grid_data(hm, scene)
+        gd, mpp = self.grid_data(hm, scene, self.cell_scales(hm, None if cls is None else cls[ok]))
         cell_px = gd.cell_px
         # CV velocity from the NaN-padded history (world, m/s) -> agent frame, cells per step
         v = fit_velocity(hm, 4) / mpp
@@ -173,7 +208,7 @@ class P2TForecaster:
         v_local = np.einsum("nji,nj->ni", rot, v) / cell_px[:, None] * FORECAST_DT_S
         uniform = scene is None or scene.image is None
         with torch.inference_mode():
-            cand = self.sample_candidates(gd, v_local, gen, uniform)
+            cand = self.sample_candidates(gd, v_local, gen, uniform, None if cls is None else cls[ok])
             c, p, _ = kmeans(cand.flatten(2).double(), torch.ones(cand.shape[:2], dtype=torch.float64), self.k, self.kmeans_iters)
         modes = c.view(len(hm), self.k, HORIZON_STEPS, 2).numpy() * cell_px[:, None, None, None]
         world_px = local_to_world(modes, gd.origin_px, gd.heading)

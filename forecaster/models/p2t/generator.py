@@ -24,19 +24,33 @@ import torch.nn.functional as F
 from torch import nn
 
 from forecaster.constants import FORECAST_DT_S, HORIZON_STEPS
+from forecaster.data.annotations import LABELS
 from forecaster.models.baselines import fit_velocity
 from forecaster.models.p2t.encoders import YNET_LABELS
 from forecaster.models.p2t.grid import cell_centres_local
 
 CELL_FEATURES = ("b", "g", "r", "walkable", *(f"ynet{k}" for k in range(1, YNET_LABELS + 1)), "inside", "reward", "goal_logp")
 MAX_WAYPOINTS = 24  # way-points kept per plan (a pedestrian covers far fewer cells in 4.8 s)
+AGENT_CLASSES = LABELS  # the SDD classes, Pedestrian first (index 0: also the class of TrajNet and of unknown agents)
+
+
+def class_index(classes) -> np.ndarray:
+    """int64 [N] indices into ``AGENT_CLASSES`` of class names [N] (case-insensitive); a name that is
+    not an SDD class raises, naming it and the known ones."""
+    lookup = {c.lower(): i for i, c in enumerate(AGENT_CLASSES)}
+    names = [str(c).lower() for c in np.asarray(classes).ravel()]
+    bad = sorted({n for n in names if n not in lookup})
+    if bad:
+        raise ValueError(f"p2t: unknown agent class(es) {bad}; expected one of {list(AGENT_CLASSES)}")
+    return np.array([lookup[n] for n in names], dtype=np.int64)
 
 
 @dataclass(frozen=True)
 class GeneratorConfig:
     """Attributes: hidden (past encoder and decoder GRU size), wp_hidden (way-point bi-GRU size per
     direction), attn (attention width), noise (dimension of z), features (per-cell scene features),
-    horizon (decoded steps)."""
+    horizon (decoded steps), classes (0: no class input; else the agent class, an index into
+    ``AGENT_CLASSES``, enters as a learned embedding added to the history encoding)."""
 
     hidden: int = 64
     wp_hidden: int = 32
@@ -44,6 +58,7 @@ class GeneratorConfig:
     noise: int = 8
     features: int = len(CELL_FEATURES)
     horizon: int = HORIZON_STEPS
+    classes: int = 0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -99,6 +114,9 @@ class TrajectoryGenerator(nn.Module):
         self.cfg = cfg
         h, w, a = cfg.hidden, cfg.wp_hidden, cfg.attn
         self.hist_gru = nn.GRU(4, h, batch_first=True)
+        if cfg.classes:  # zero-initialised: a class-free generator loaded into it predicts exactly as before
+            self.class_emb = nn.Embedding(cfg.classes, h)
+            nn.init.zeros_(self.class_emb.weight)
         self.wp_in = nn.Sequential(nn.Linear(3 + cfg.features, w), nn.ReLU())
         self.wp_gru = nn.GRU(w, w, batch_first=True, bidirectional=True)
         self.init = nn.Sequential(nn.Linear(h + 2 * w + cfg.noise + 2, h), nn.Tanh())
@@ -111,11 +129,16 @@ class TrajectoryGenerator(nn.Module):
         nn.init.zeros_(self.out.weight)
         nn.init.zeros_(self.out.bias)
 
-    def encode_history(self, hist: torch.Tensor) -> torch.Tensor:
-        """[A, 8, 2] cells -> [A, hidden]."""
+    def encode_history(self, hist: torch.Tensor, cls: torch.Tensor | None = None) -> torch.Tensor:
+        """[A, 8, 2] cells (+ class indices [A], used when the generator has a class input; None:
+        Pedestrian) -> [A, hidden]."""
         vel = torch.diff(hist, dim=1, prepend=hist[:, :1])
         _, h = self.hist_gru(torch.cat((hist, vel), -1))
-        return h[-1]
+        if not self.cfg.classes:
+            return h[-1]
+        if cls is None:
+            cls = torch.zeros(len(hist), dtype=torch.long)
+        return h[-1] + self.class_emb(cls)
 
     def encode_waypoints(self, xy: torch.Tensor, feats: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(encodings [P, L, 2w], summary [P, 2w]) of way-points xy [P, L, 2], features [P, L, F], mask [P, L]."""
@@ -153,8 +176,10 @@ class TrajectoryGenerator(nn.Module):
         return torch.stack(traj, 1), torch.stack(attn, 1)
 
     def forward(self, hist: torch.Tensor, cv: torch.Tensor, agent: torch.Tensor, wp_xy: torch.Tensor,
-                wp_feats: torch.Tensor, mask: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Decode P plans of A agents: ``hist`` [A, 8, 2], ``cv`` [A, 2], ``agent`` [P] (row of each plan)."""
-        h_hist = self.encode_history(hist)
+                wp_feats: torch.Tensor, mask: torch.Tensor, z: torch.Tensor,
+                cls: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Decode P plans of A agents: ``hist`` [A, 8, 2], ``cv`` [A, 2], ``agent`` [P] (row of each plan),
+        ``cls`` [A] class indices (None: Pedestrian)."""
+        h_hist = self.encode_history(hist, cls)
         enc, summary = self.encode_waypoints(wp_xy, wp_feats, mask)
         return self.decode(h_hist[agent], cv[agent], wp_xy, enc, summary, mask, z)

@@ -8,6 +8,9 @@ the same training config and a finished history, so an interrupted run goes on w
 3. ``generator_stage12``: generator pre-training on expert plans + best-of-K fine-tuning on
    sampled plans of the planner made of 1 and 2.
 4. ``generator_stage3``: clustered best-of-K fine-tuning, initialised from stage 3's file.
+5. ``generator_classes``: the same fine-tuning with the agent class as an input, on TrajNet
+   pedestrians plus the other classes' windows of the annotated train videos, initialised from
+   stage 4's file (:mod:`forecaster.models.p2t.class_data`).
 
 The config is ``forecaster/models/p2t/train_p2t.json`` (``--config`` for another one); its
 ``file`` entries name the outputs inside ``DIR`` and its ``init`` entry names an earlier stage's
@@ -27,10 +30,10 @@ from forecaster.models.p2t.generator import GeneratorConfig
 from forecaster.models.p2t.grid import GridSpec
 from forecaster.models.p2t.plans import PlannerModels
 from forecaster.models.p2t.train import TrainConfig, train
-from forecaster.models.p2t.train_generator import GenTrainConfig, train_generator
+from forecaster.models.p2t.train_generator import GenTrainConfig, normalised_train_config, train_generator
 
 DEFAULT_CONFIG = Path(__file__).with_name("train_p2t.json")
-STAGES = ("goal", "reward", "generator_stage12", "generator_stage3")
+STAGES = ("goal", "reward", "generator_stage12", "generator_stage3", "generator_classes")
 
 
 def load_pipeline_config(path: str | Path = DEFAULT_CONFIG) -> dict:
@@ -56,7 +59,10 @@ def _finished(path: Path, cfg, epochs: int) -> bool:
     if not path.is_file():
         return False
     ck = torch.load(path, map_location="cpu", weights_only=False)
-    return ck.get("train_config") == cfg.as_dict() and len(ck.get("history", [])) >= epochs
+    saved = ck.get("train_config")
+    if isinstance(cfg, GenTrainConfig) and saved is not None:
+        saved = normalised_train_config(saved)
+    return saved == cfg.as_dict() and len(ck.get("history", [])) >= epochs
 
 
 def run_pipeline(out_dir: str | Path, config: str | Path = DEFAULT_CONFIG, data=None, only: tuple[str, ...] = STAGES,

@@ -27,7 +27,7 @@ import torch
 from tqdm import tqdm
 
 from forecaster.models.p2t.dataset import GridData, cache_dir, load_grid_data
-from forecaster.models.p2t.generator import MAX_WAYPOINTS, GeneratorConfig, TrajectoryGenerator, cv_velocity_cells, waypoints_from_paths
+from forecaster.models.p2t.generator import AGENT_CLASSES, MAX_WAYPOINTS, GeneratorConfig, TrajectoryGenerator, cv_velocity_cells, waypoints_from_paths
 from forecaster.models.p2t.grid import fill_history
 from forecaster.models.p2t.kmeans import kmeans
 from forecaster.models.p2t.plans import PlannerModels
@@ -48,7 +48,11 @@ class GenTrainConfig:
     histories are seen), seed, max_train (cap on agents, smoke runs), cluster_m (0: the best-of-K
     loss is over k decoded plans; > 0: cluster_m plans are decoded per agent and k-means'd to k
     centroids, as at inference, and the best-of-K loss is over the centroids, the authors'
-    fine-tuning), init (start stage 2 from these generator weights, skipping stage 1), model."""
+    fine-tuning), init (start stage 2 from these generator weights, skipping stage 1; a class-free
+    init gets a zero class embedding), class_windows (also train on the non-pedestrian windows of
+    the annotated train videos, ``class_stride`` steps apart, and select on the validation videos'
+    ones too; needs ``model.classes``), class_lr_scale (learning-rate factor of the class embedding,
+    which starts from zero), model."""
 
     pre_epochs: int = 4
     ft_epochs: int = 6
@@ -64,7 +68,14 @@ class GenTrainConfig:
     max_train: int = 0
     cluster_m: int = 0
     init: str = ""
+    class_windows: bool = False
+    class_stride: int = 2
+    class_lr_scale: float = 10.0
     model: GeneratorConfig = field(default_factory=GeneratorConfig)
+
+    def __post_init__(self) -> None:
+        if self.class_windows and not self.model.classes:
+            raise ValueError("p2t-generator: class_windows needs a class input (model.classes > 0)")
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -72,24 +83,67 @@ class GenTrainConfig:
         return d
 
 
+VAL_CLASS_STRIDE = 4  # steps between the starts of validation class windows
+MIN_CLASS_WINDOWS = 20  # validation windows a class needs to count in the selection score
+
+
+def normalised_train_config(saved: dict) -> dict:
+    """A checkpoint's ``train_config`` with keys added since it was written at their defaults (it was
+    trained at them: e.g. ``class_windows`` and ``model.classes`` did not exist before issue 14's classes)."""
+    d = dict(saved)
+    model = GeneratorConfig(**d.pop("model", {}))
+    return GenTrainConfig(model=model, **d).as_dict()
+
+
 @dataclass
 class SplitData:
-    """Grid data of a split plus the planner's outputs: feats float16 [N, F, s, s], plans int16 [N, 20, L]."""
+    """Grid data of a split plus the planner's outputs: feats float16 [N, F, s, s], plans int16 [N, 20, L],
+    cls int64 [N] agent-class indices (``generator.AGENT_CLASSES``; all 0 = Pedestrian for TrajNet)."""
 
     gd: GridData
     feats: np.ndarray
     plans: np.ndarray
+    cls: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.cls is None:
+            self.cls = np.zeros(len(self.gd), np.int64)
+
+
+def concat_splits(a: SplitData, b: SplitData) -> SplitData:
+    """``a``'s agents then ``b``'s (plans padded to the longer path length)."""
+    from dataclasses import fields
+
+    gd = GridData(**{f.name: np.concatenate([getattr(a.gd, f.name), getattr(b.gd, f.name)]) for f in fields(GridData)})
+    length = max(a.plans.shape[2], b.plans.shape[2])
+    pad = [np.pad(p.plans, ((0, 0), (0, 0), (0, length - p.plans.shape[2])), constant_values=-1) for p in (a, b)]
+    return SplitData(gd, np.concatenate([a.feats, b.feats]), np.concatenate(pad), np.concatenate([a.cls, b.cls]))
+
+
+def prepare_class_split(split: str, planner: PlannerModels, data=None, log=sys.stderr, seed: int = 0,
+                        stride: int = VAL_CLASS_STRIDE) -> SplitData:
+    """The non-pedestrian windows of ``split``'s annotated videos (:mod:`forecaster.models.p2t.class_data`), planned."""
+    from forecaster.models.p2t.class_data import load_class_grid_data
+
+    gd, cls = load_class_grid_data(split, planner.grid, data, stride)
+    sd = _planned(gd, f"classes_{split}_k{stride}", planner, log, seed)
+    return SplitData(sd.gd, sd.feats, sd.plans, cls)
 
 
 def prepare_split(split: str, planner: PlannerModels, data=None, log=sys.stderr, seed: int = 0) -> SplitData:
-    gd = load_grid_data(split, planner.grid, data)
+    return _planned(load_grid_data(split, planner.grid, data), split, planner, log, seed)
+
+
+def _planned(gd: GridData, split: str, planner: PlannerModels, log, seed: int) -> SplitData:
+    """``gd`` with the planner's features and 20 sampled plans per agent, cached on the planner weights' hashes."""
     src = planner.source
     key = f"{split}_{planner.grid.tag()}_{src.get('goal_sha1', 'x')}_{src.get('reward_sha1', 'x')}_s{seed}"
     path = cache_dir() / "gen" / f"{key}.npz"
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.is_file():
         with np.load(path) as z:
-            return SplitData(gd, z["feats"], z["plans"])
+            if len(z["plans"]) == len(gd):
+                return SplitData(gd, z["feats"], z["plans"])
     t0 = time.perf_counter()
     gen = torch.Generator().manual_seed(seed)
     feats, plans = [], []
@@ -132,6 +186,7 @@ def make_batch(sd: SplitData, idx: np.ndarray, size: int, rng: np.random.Generat
     feats = torch.from_numpy(sd.feats[idx]).float()
     feats = torch.where(flip[:, None, None, None], feats.flip(-2), feats)
     return {"hist": torch.from_numpy(hist).float(), "fut": torch.from_numpy(fut).float(), "cv": torch.from_numpy(cv).float(),
+            "cls": torch.from_numpy(sd.cls[idx]),
             "feats": feats, "expert": _flip_cells(torch.from_numpy(sd.gd.paths[idx][:, :MAX_WAYPOINTS]), flip, size),
             "plans": _flip_cells(torch.from_numpy(sd.plans[idx].astype(np.int64)), flip, size)}
 
@@ -141,7 +196,7 @@ def decode_batch(model: TrajectoryGenerator, b: dict, paths: torch.Tensor, size:
     bsz, m = paths.shape[:2]
     agent = torch.arange(bsz).repeat_interleave(m)
     xy, f, mask = waypoints_from_paths(paths.reshape(bsz * m, -1), b["feats"], agent, size)
-    traj, _ = model(b["hist"], b["cv"], agent, xy, f, mask, z)
+    traj, _ = model(b["hist"], b["cv"], agent, xy, f, mask, z, b["cls"])
     return traj.view(bsz, m, *traj.shape[1:])
 
 
@@ -191,9 +246,18 @@ def validate(model: TrajectoryGenerator, sd: SplitData, size: int, cfg: GenTrain
         e, _ = losses(decode_batch(model, b, b["expert"][:, None], size, torch.zeros((len(idx), cfg.model.noise))), b["fut"])
         eade.append(e[:, 0] * cell[:, 0])
     model.train()
-    r = {"min_ade_px": float(torch.cat(ade).mean()), "min_fde_px": float(torch.cat(fde).mean()),
+    ade_all, fde_all = torch.cat(ade), torch.cat(fde)
+    r = {"min_ade_px": float(ade_all.mean()), "min_fde_px": float(fde_all.mean()),
          "expert_ade_px": float(torch.cat(eade).mean())}
-    r["score"] = r["min_ade_px"] + r["min_fde_px"]
+    # the score is the mean over the classes with >= MIN_CLASS_WINDOWS windows (each counts once,
+    # whatever its windows; rarer classes are reported, not selected on: 3 carts are noise)
+    classes = np.unique(sd.cls)
+    per = {AGENT_CLASSES[c]: {"n": int((sd.cls == c).sum()), "min_ade_px": float(ade_all[sd.cls == c].mean()),
+                              "min_fde_px": float(fde_all[sd.cls == c].mean())} for c in classes}
+    scored = [v for v in per.values() if v["n"] >= MIN_CLASS_WINDOWS] or list(per.values())
+    r["score"] = float(np.mean([v["min_ade_px"] + v["min_fde_px"] for v in scored]))
+    if len(classes) > 1:
+        r["per_class"] = per
     return r
 
 
@@ -207,25 +271,24 @@ def train_generator(cfg: GenTrainConfig, out: str | Path | None = None, data=Non
     t_start = time.perf_counter()
     planner = planner or PlannerModels.from_files()
     size = planner.grid.size
-    train_sd = prepare_split("train", planner, data, log)
-    val_sd = prepare_split("val", planner, data, log)
+    train_sd, val_sds = training_data(cfg, planner, data, log)
     rng = np.random.default_rng(cfg.seed)
     idx_train = np.arange(len(train_sd.gd))
     if cfg.max_train:
         idx_train = rng.permutation(idx_train)[:cfg.max_train]
     model = TrajectoryGenerator(cfg.model)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr_pre)
+    opt = make_optimizer(model, cfg.lr_pre, cfg)
     ckpt_path = cache_dir() / "ckpt" / f"{out.stem}.ckpt"
     ckpt_path.parent.mkdir(parents=True, exist_ok=True)
     start, history, best = 0, [], None
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         ignore = ("pre_epochs", "ft_epochs")
-        same = {k: v for k, v in ck["train_config"].items() if k not in ignore} == \
+        same = {k: v for k, v in normalised_train_config(ck["train_config"]).items() if k not in ignore} == \
             {k: v for k, v in cfg.as_dict().items() if k not in ignore} and ck["planner_source"] == planner.source
         if same and ck["pre_epochs"] == cfg.pre_epochs:  # --ft-epochs may grow: training goes on
             model.load_state_dict(ck["state_dict"])
-            opt = torch.optim.Adam(model.parameters(), lr=cfg.lr_pre if ck["epoch"] < cfg.pre_epochs else cfg.lr_ft)
+            opt = make_optimizer(model, cfg.lr_pre if ck["epoch"] < cfg.pre_epochs else cfg.lr_ft, cfg)
             opt.load_state_dict(ck["optimizer"])
             start, history, best = ck["epoch"], ck["history"], ck["best"]
             print(f"p2t-generator: resuming from {ckpt_path} at epoch {start}", file=log)
@@ -233,15 +296,17 @@ def train_generator(cfg: GenTrainConfig, out: str | Path | None = None, data=Non
             print(f"p2t-generator: ignoring {ckpt_path} (different training config or planner)", file=log)
     if cfg.init and start == 0:
         ck = torch.load(beside(out, cfg.init), map_location="cpu", weights_only=False)
-        model.load_state_dict(ck["state_dict"])
+        missing, unexpected = model.load_state_dict(ck["state_dict"], strict=False)
+        if unexpected or set(missing) - {"class_emb.weight"}:
+            raise ValueError(f"p2t-generator: {cfg.init} does not fit this generator (missing {missing}, unexpected {unexpected})")
         start = cfg.pre_epochs
-        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr_ft)
+        opt = make_optimizer(model, cfg.lr_ft, cfg)
         print(f"p2t-generator: stage 2 from {cfg.init} (stage 1 skipped)", file=log)
     total = cfg.pre_epochs + cfg.ft_epochs
     for epoch in range(start, total):
         stage = "pretrain" if epoch < cfg.pre_epochs else "finetune"
         if epoch == cfg.pre_epochs and not (cfg.init and epoch == start):  # stage 2 starts: fresh optimiser at the fine-tuning rate
-            opt = torch.optim.Adam(model.parameters(), lr=cfg.lr_ft)
+            opt = make_optimizer(model, cfg.lr_ft, cfg)
         t0 = time.perf_counter()
         model.train()
         erng = np.random.default_rng(cfg.seed + 1000 * epoch)
@@ -275,9 +340,11 @@ def train_generator(cfg: GenTrainConfig, out: str | Path | None = None, data=Non
             opt.step()
             run.append(float(loss.detach()))
             bar.set_postfix(loss=f"{np.mean(run[-50:]):.3f}", refresh=False)
-        val = validate(model, val_sd, size, cfg)
-        rec = {"epoch": epoch + 1, "stage": stage, "train_loss": float(np.mean(run)), "val": val,
+        val = {name: validate(model, sd, size, cfg) for name, sd in val_sds.items()}
+        val["score"] = sum(v["score"] for v in val.values())
+        rec = {"epoch": epoch + 1, "stage": stage, "train_loss": float(np.mean(run)), **flat_val(val),
                "epoch_s": time.perf_counter() - t0}
+        val = rec["val"]
         history.append(rec)
         print(f"p2t-generator epoch {epoch + 1} ({stage}): train {rec['train_loss']:.4f} val {json.dumps(val)} "
               f"({rec['epoch_s']:.0f} s)", file=log, flush=True)
@@ -296,6 +363,33 @@ def train_generator(cfg: GenTrainConfig, out: str | Path | None = None, data=Non
         torch.save(ck, out)
     return {"out": str(out), "best": best, "train_agents": int(len(idx_train)), "wall_s": time.perf_counter() - t_start,
             "history": history}
+
+
+def training_data(cfg: GenTrainConfig, planner: PlannerModels, data, log) -> tuple[SplitData, dict[str, SplitData]]:
+    """(train, {name: validation set}): TrajNet train / val, plus the class windows when ``cfg.class_windows``."""
+    train_sd = prepare_split("train", planner, data, log)
+    val_sds = {"val": prepare_split("val", planner, data, log)}
+    if cfg.class_windows:
+        train_sd = concat_splits(train_sd, prepare_class_split("train", planner, data, log, stride=cfg.class_stride))
+        val_sds["val_classes"] = prepare_class_split("val", planner, data, log)
+    return train_sd, val_sds
+
+
+def flat_val(val: dict) -> dict:
+    """History entries: ``val`` is the TrajNet-val figures plus the selection ``score`` (the sum over
+    the validation sets), ``val_classes`` the class windows' figures (per class too) when there are any."""
+    rec = {"val": {**val["val"], "score": val["score"]}}
+    if "val_classes" in val:
+        rec["val_classes"] = val["val_classes"]
+    return rec
+
+
+def make_optimizer(model: TrajectoryGenerator, lr: float, cfg: GenTrainConfig) -> torch.optim.Adam:
+    """Adam at ``lr``; the class embedding (new, zero-initialised) at ``lr * class_lr_scale``."""
+    emb = [p for n, p in model.named_parameters() if n.startswith("class_emb.")]
+    rest = [p for n, p in model.named_parameters() if not n.startswith("class_emb.")]
+    groups = [{"params": rest, "lr": lr}] + ([{"params": emb, "lr": lr * cfg.class_lr_scale}] if emb else [])
+    return torch.optim.Adam(groups, lr=lr)
 
 
 def save_generator(out: Path, cfg: GenTrainConfig, model: TrajectoryGenerator, planner: PlannerModels, best: dict,
