@@ -145,3 +145,15 @@ def test_ablate_cli_json_rows(sdd_root, tmp_path, capsys):
     assert main(["eval", "--model", "cv", "--split", "val", "--data", str(sdd_root), "--json", str(tmp_path / "e.json")]) == 0
     keys = set(json.loads((tmp_path / "e.json").read_text())[0])
     assert all(set(r) == keys and r["samples"] == 12 for r in rows)
+
+
+def test_log_partition_counts_paths_by_hand():
+    # 2 x 2 grid, reward -1 per cell, start 0, at most 2 moves: Z(0) = e^-1 (stay) + 2 e^-3 (out and
+    # back), Z(1) = Z(2) = e^-2, Z(3) = 2 e^-3 (via 1 or via 2)
+    import math
+
+    from forecaster.models.p2t.mdp import log_partition_from
+
+    z = log_partition_from(torch.full((1, 2, 2), -1.0), 0, steps=2).exp()[0]
+    hand = torch.tensor([math.exp(-1) + 2 * math.exp(-3), math.exp(-2), math.exp(-2), 2 * math.exp(-3)])
+    assert torch.allclose(z, hand, rtol=1e-5)

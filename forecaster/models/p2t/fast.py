@@ -43,7 +43,7 @@ from forecaster.models.p2t.dataset import SceneRasters, scene_rasters
 from forecaster.models.p2t.encoders import YNET_LABELS
 from forecaster.models.p2t.generator import MAX_WAYPOINTS, TrajectoryGenerator, waypoints_from_paths
 from forecaster.models.p2t.goal import cv_heatmap, sample_goals
-from forecaster.models.p2t.mdp import END, N_ACTIONS, soft_value_iteration
+from forecaster.models.p2t.mdp import END, N_ACTIONS, log_partition_from, soft_value_iteration
 from forecaster.models.p2t.plans import PlannerModels
 
 LENGTH_GROUPS = (1, 4, 8, 16, MAX_WAYPOINTS)
@@ -104,7 +104,7 @@ class FastPlanner:
         return fcn(x.contiguous(memory_format=torch.channels_last))[:, 0]
 
     def features(self, crops: torch.Tensor, hist: torch.Tensor, uniform: bool,
-                 ablation: str = "none") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                 ablation: str = "none", reach_weight: float = 0.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(cell features [B, F, s, s], goal log-probabilities [B, s*s], reward [B, s, s]); ``uniform``:
         all crops are the same (no scene), so the scene branches run on the first only. ``ablation``
         (``forecaster ablate p2t``): ``constant_reward`` replaces the learned reward by CONSTANT_REWARD
@@ -121,18 +121,22 @@ class FastPlanner:
             reward = torch.full_like(reward, CONSTANT_REWARD)
         elif ablation == "cv_goals":
             logp = torch.from_numpy(cv_heatmap(hist.numpy().astype(float), self.grid, CV_GOAL_SIGMA_CELLS)).float()
+        if reach_weight:  # goals weighted by how much more reachable the reward makes them than a uniform one
+            start = self.grid.centre_index
+            gain = log_partition_from(reward, start) - log_partition_from(torch.full_like(reward, CONSTANT_REWARD), start)
+            logp = torch.log_softmax(logp + reach_weight * gain, dim=1)
         size = self.grid.size
         lp = (logp.view(b, 1, size, size) + np.log(size * size)) / 5.0
         return torch.cat((pooled, reward[:, None].float(), lp.float()), 1), logp, reward
 
     def plan(self, crops: torch.Tensor, hist: torch.Tensor, uniform: bool, goals: int, per_goal: int,
              gen: torch.Generator, vi_tol: float | None, max_len: int = MAX_WAYPOINTS,
-             ablation: str = "none") -> tuple[torch.Tensor, torch.Tensor]:
+             ablation: str = "none", reach_weight: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
         """(cell features [B, F, s, s], paths [B, goals * per_goal, max_len]); same random draws as legacy.
         ``ablation``: see :meth:`features`; ``no_plans`` replaces every path by the start cell alone."""
         b, size = len(crops), self.grid.size
         cells = size * size
-        feats, logp, reward = self.features(crops, hist, uniform, ablation)
+        feats, logp, reward = self.features(crops, hist, uniform, ablation, reach_weight)
         g = sample_goals(logp, goals, gen)
         pair = (torch.arange(b)[:, None] * cells + g).reshape(-1)
         uniq, inv = torch.unique(pair, return_inverse=True)

@@ -86,12 +86,14 @@ class P2TForecaster(ClassAwareForecaster):
     def __init__(self, k: int = 20, seed: int = 0, rollouts: int = 200, goals: int = 20, kmeans_iters: int = 5,
                  noise_scale: float = 1.0, weights: str | Path | None = None, chunk: int = 64,
                  num_threads: int | None = 1, vi_tol: float | None = VI_TOL, legacy: bool = False,
-                 ablation: str = "none", neutral_scene: bool = False, use_classes: bool = True):
+                 ablation: str = "none", neutral_scene: bool = False, use_classes: bool = True,
+                 reach_weight: float = 0.0):
         if k < 1 or rollouts < k or goals < 1:
             raise ValueError(f"p2t: need k >= 1, rollouts >= k and goals >= 1 (got k={k}, rollouts={rollouts}, goals={goals})")
         if ablation not in ABLATIONS or (legacy and (ablation != "none" or neutral_scene)):
             raise ValueError(f"p2t: ablation must be one of {ABLATIONS} (not with legacy=True), got {ablation!r}")
         self.ablation, self.neutral_scene, self.use_classes = ablation, neutral_scene, use_classes
+        self.reach_weight = float(reach_weight)
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"p2t: num_threads must be >= 1 or None, got {num_threads}")
         self.k, self.seed, self.rollouts, self.goals = k, seed, rollouts, min(goals, rollouts)
@@ -109,7 +111,8 @@ class P2TForecaster(ClassAwareForecaster):
                        "noise_scale": noise_scale, "vi_tol": vi_tol, **({"legacy": True} if legacy else {}),
                        **({"ablation": ablation} if ablation != "none" else {}),
                        **({"neutral_scene": True} if neutral_scene else {}),
-                       **({} if use_classes else {"use_classes": False})}
+                       **({} if use_classes else {"use_classes": False}),
+                       **({"reach_weight": reach_weight} if reach_weight else {})}
 
     def checkpoint_id(self) -> str:
         """Digest of the generator checkpoint (it embeds the goal/reward planner snapshot), the inference
@@ -152,7 +155,7 @@ class P2TForecaster(ClassAwareForecaster):
             e = min(s + self.chunk, len(gd))
             crops, hist = torch.from_numpy(gd.crops[s:e]), torch.from_numpy(gd.hist[s:e])
             feats, paths = self._fast_planner.plan(crops, hist, uniform, self.goals, per_goal, gen, self.vi_tol,
-                                                   ablation=self.ablation)
+                                                   ablation=self.ablation, reach_weight=self.reach_weight)
             paths = paths[:, :m]
             z = torch.randn((len(crops) * m, self.generator.cfg.noise), generator=gen) * self.noise_scale
             out.append(decode_plans(self._decoder, gd.hist[s:e], cv_cells[s:e], feats, paths, self.grid.size, z,

@@ -139,6 +139,30 @@ def _early_stopped_values(r: torch.Tensor, goal: torch.Tensor, steps: int, gamma
     return out
 
 
+def log_partition_from(reward: torch.Tensor, start: int, steps: int = VI_STEPS) -> torch.Tensor:
+    """log Z [B, H*W]: for every cell g, log of the sum over 4-connected paths from ``start`` to g (at most
+    ``steps`` moves, the start included) of exp(sum of the rewards of the path's cells).
+
+    This is the max-ent path model's goal marginal: under P(path, g) ~ exp(R(path) + r_goal(g)) the
+    goals are distributed as exp(r_goal(g)) Z(start -> g), P2T's planner that also chooses where to go
+    (the goal-conditioned policy then draws the path given g exactly). A forward recursion,
+    F_0 = r(start) at the start, F_t(s') = r(s') + logsumexp over the neighbours s of F_{t-1}(s),
+    log Z = logsumexp_t F_t; no gradient."""
+    with torch.no_grad():
+        r = reward.detach()
+        b, h, w = r.shape
+        f = torch.full((b, h * w), NEG, dtype=r.dtype, device=r.device)
+        f[:, start] = r.view(b, -1)[:, start]
+        total = f.clone()
+        buf = torch.full((b, h + 2, w + 2), NEG, dtype=r.dtype, device=r.device)
+        for _ in range(steps):
+            buf[:, 1:-1, 1:-1] = f.view(b, h, w)
+            f = (_lse4(buf) + r).view(b, h * w)
+            f.masked_fill_(f < NEG / 2, NEG)
+            total = torch.logaddexp(total, f)
+    return total
+
+
 def _propagate(d: torch.Tensor, pi: torch.Tensor) -> torch.Tensor:
     """One step of state-distribution flow along the 4 moves: d [B,H,W], pi [B,5,H,W] -> [B,H,W]."""
     flow = d[:, None] * pi[:, :4]
