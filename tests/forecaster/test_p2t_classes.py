@@ -146,3 +146,38 @@ def test_class_input_changes_a_biker_speed_prediction(sdd_root):
     emb.cell_scales = lambda history_m, cls: None
     ped, bike = (emb.predict(hist, ctx, classes=np.array([c])) for c in ("Pedestrian", "Biker"))
     assert not np.allclose(ped.trajectories, bike.trajectories, atol=1e-3)
+
+
+@pytest.mark.sdd
+def test_class_training_windows_come_from_train_videos_and_validation_from_val_videos(sdd_root):
+    from forecaster.data.trajnet import VAL_VIDEOS
+    from forecaster.models.p2t.class_data import class_samples, class_videos
+
+    train, val = class_videos("train", sdd_root), class_videos("val", sdd_root)
+    assert val == ["gates_8"] and not set(train) & set(VAL_VIDEOS) and "gates_4" in train
+    assert not {"little_0", "quad_0", "nexus_5"} & set(train + val)  # test videos are never read
+    s = class_samples(val, sdd_root, stride=4)
+    assert "Pedestrian" not in set(s.classes) and {"Car", "Biker", "Bus"} <= set(s.classes)
+    assert np.allclose(np.diff(s.frames, axis=1), 12)
+
+
+def test_validation_scores_each_class_with_enough_windows_once():
+    # one biker window decoded 10 cells off and 30 car windows decoded exactly: the car class alone
+    # scores (a class needs MIN_CLASS_WINDOWS windows), the biker is still reported
+    from forecaster.models.p2t.dataset import MAX_PATH, GridData
+    from forecaster.models.p2t.train_generator import MIN_CLASS_WINDOWS, GenTrainConfig, SplitData, validate
+
+    n, size = 31, 5
+    fut = np.zeros((n, 12, 2), np.float32)
+    fut[0, :, 0] = 10.0
+    paths = np.full((n, MAX_PATH), -1, np.int64)
+    paths[:, 0] = size * size // 2
+    gd = GridData(np.zeros((n, 6, 20, 20), np.uint8), np.zeros((n, 8, 2), np.float32), fut, np.zeros((n, 2)), np.zeros(n),
+                  np.ones(n), np.ones(n), np.full(n, size * size // 2), paths, np.zeros(n, bool), np.array(["x"] * n), np.arange(n))
+    plans = np.full((n, 20, 1), size * size // 2, np.int16)
+    feats = np.zeros((n, GeneratorConfig().features, size, size), np.float16)
+    sd = SplitData(gd, feats, plans, np.array([1] + [4] * (n - 1)))
+    r = validate(TrajectoryGenerator(GeneratorConfig(classes=6)), sd, size, GenTrainConfig(k=20, model=GeneratorConfig(classes=6)))
+    assert MIN_CLASS_WINDOWS <= 30 and r["per_class"]["Biker"]["n"] == 1
+    assert r["per_class"]["Car"]["min_fde_px"] == pytest.approx(0.0, abs=1e-6) and r["score"] == pytest.approx(0.0, abs=1e-6)
+    assert r["per_class"]["Biker"]["min_fde_px"] == pytest.approx(10.0, abs=1e-4)
