@@ -43,6 +43,34 @@ def forecaster_checkpoint(spec: str) -> str:
     return _CACHE[key]
 
 
+SIMULATION_CODE = ("control", "world", "runs/episode.py", "runs/schedule.py")  # what decides an episode's outcome
+
+
+def simulation_code_digest(controller_spec: str) -> str:
+    """16-hex digest of the code an episode's outcome depends on besides the forecaster: the testbed's
+    controllers, world and loop (``SIMULATION_CODE``), plus a ``package.module:Class`` controller's own
+    source. Recorded with every episode, so a rerun after a code change redoes it. Once per process."""
+    key = ("simulation_code", controller_spec)
+    if key not in _CACHE:
+        import hashlib
+        import inspect
+        from pathlib import Path
+
+        root = Path(__file__).resolve().parent
+        files = sorted(f for part in SIMULATION_CODE for f in ((root / part).rglob("*.py") if (root / part).is_dir()
+                                                              else [root / part]))
+        h = hashlib.sha256()
+        for f in files:
+            h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
+        if controller_spec not in CONTROLLERS:
+            from forecaster.registry import import_object
+
+            src = inspect.getsourcefile(import_object(controller_spec, "controller"))
+            h.update(Path(src).read_bytes() if src else controller_spec.encode())
+        _CACHE[key] = h.hexdigest()[:16]
+    return _CACHE[key]
+
+
 def check_names(forecasters: list[str], controllers: list[str] | None = None) -> None:
     """Unknown names fail before anything runs, listing the valid ones."""
     for n in forecasters:

@@ -77,6 +77,10 @@ def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
             "data_digest": task.data_digest}
     base = record_base(task.scenario, task.key, meta)
     try:
+        meta["simulation_code"] = plugins.simulation_code_digest(task.controller)
+    except Exception as exc:  # noqa: BLE001 - an unimportable controller fails its episodes
+        return EpisodeRecord(status="failed", reason=f"controller {task.controller!r} failed to load: {exc}", **base)
+    try:
         fc = plugins.forecaster(task.forecaster)
         meta["forecaster_checkpoint"] = plugins.forecaster_checkpoint(task.forecaster)
     except Exception as exc:  # noqa: BLE001 - a bad forecaster fails its episodes, the sweep goes on
@@ -133,9 +137,11 @@ def usable_cpus() -> int:
 
 def task_fingerprint(t: EpisodeTask) -> dict:
     """What a finished episode must match to be kept on a rerun under the same key: the scenario and loop
-    settings (scenario_digest), the forecaster's weights (checkpoint id) and, for SDD scenes, the data root."""
+    settings (scenario_digest), the forecaster's weights (checkpoint id), for SDD scenes the data root, and
+    the controller / world / loop code (simulation_code)."""
     return {"scenario_digest": scenario_digest(t.scenario, t.config),
-            "forecaster_checkpoint": plugins.forecaster_checkpoint(t.forecaster), "data_digest": t.data_digest}
+            "forecaster_checkpoint": plugins.forecaster_checkpoint(t.forecaster), "data_digest": t.data_digest,
+            "simulation_code": plugins.simulation_code_digest(t.controller)}
 
 
 def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, data: str | None = None,

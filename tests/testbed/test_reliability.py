@@ -169,6 +169,22 @@ def test_settings_that_change_an_outcome_rerun_the_episode(tmp_path, monkeypatch
     assert len(pending_tasks(tasks, tmp_path)) == 1
 
 
+def test_a_change_to_the_simulation_code_reruns_the_episode(tmp_path, monkeypatch):
+    """The controller / world / loop code is part of what a kept episode must match."""
+    from testbed import plugins
+
+    tasks = _tasks(episodes=1, controller="straight")
+    run_sweep(tasks, tmp_path, progress=False)
+    rec = read_records(tmp_path)[0]
+    assert rec.meta["simulation_code"] == plugins.simulation_code_digest("straight") and len(rec.meta["simulation_code"]) == 16
+    assert pending_tasks(tasks, tmp_path) == []
+    monkeypatch.setattr(plugins, "simulation_code_digest", lambda spec: "edited-controller")
+    assert len(pending_tasks(tasks, tmp_path)) == 1
+    monkeypatch.undo()
+    # a plug-in controller's own source counts too
+    assert plugins.simulation_code_digest("testbed.control.straight:StraightController") != plugins.simulation_code_digest("straight")
+
+
 def test_sdd_tasks_carry_the_data_root_digest(sdd_root):
     from testbed.runs.provenance import data_digest
 
