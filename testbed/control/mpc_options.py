@@ -106,7 +106,8 @@ class MPCOptions:
             relative probability w may be violated by slack / max(w, min_slack_weight)).
         safety_filter: check every command with the passive-safety filter (testbed.control.safety):
             after it the robot must still be able to brake clear of every mode with probability >=
-            ``safety_probability_floor`` over ``safety_horizon_s``, else an evasive manoeuvre is sent.
+            ``safety_probability_floor`` (default 0: every mode) over ``safety_horizon_s``, else an
+            evasive manoeuvre is sent.
         safety_unknown_speed_mps: the speed the filter assumes, straight at the robot, for an agent in the
             step it is first seen (its velocity is not yet known); 0 treats it as standing still.
         safety_max_jitter_m: cap of the filter's margin for an agent's observed jitter (0: no jitter margin).

@@ -3,7 +3,7 @@
 Fraichard's passive safety: a robot is safe if, whatever it does next, it can still come to rest
 before any collision; a contact it suffers at rest is the other party's. The filter checks the
 controller's command against the forecast modes whose probability is at least ``probability_floor``
-and against the observed agents that have no forecast yet (an agent that appeared since the last
+(0: every mode) and against the observed agents that have no forecast yet (an agent that appeared since the last
 forecast): at their observed velocity, or, in the step they are first seen and their velocity is not
 yet known, moving at ``unknown_speed_mps`` in any of 8 directions:
 
@@ -92,8 +92,15 @@ class AgentTracker:
 
 @dataclass(frozen=True)
 class SafetyFilter:
-    """Attributes: probability_floor (modes below it are ignored), horizon_s (roll-out length),
-    margin_m (added to the disc radii), enabled.
+    """Attributes: probability_floor (modes below it are ignored; each agent's most likely mode never is),
+    horizon_s (roll-out length), margin_m (added to the disc radii), enabled.
+
+    ``probability_floor`` is 0 by default: every forecast mode is checked. A floor treats forecasters
+    unequally: ``cv-noise``'s 20 equal modes are all "the most likely" and were all checked at 0.1,
+    but only ~3 of ``p2t``'s peaked k-means modes (46 % of its mass on val). Checking every mode
+    halved ``p2t``'s at-fault rate on the non-test videos (0.200 → 0.100 over 110 crossings, 11 / 0
+    discordant) and raised its success (0.709 → 0.809). Uniform and single-mode forecasters are
+    unchanged (docs/p2t_classes/README.md).
 
     Each agent's reach also grows by its speed × ``forecast.dt_s / 4`` (at most ``max_speed_margin_m``):
     forecasts are 0.4 s samples, interpolated linearly, and an agent that jitters or swerves between
@@ -109,7 +116,7 @@ class SafetyFilter:
     every agent was widened by its wobble, which hid part of a poor forecast (``static``'s at-fault rate fell
     from 0.90 to 0.68 on the headline crossings)."""
 
-    probability_floor: float = 0.1
+    probability_floor: float = 0.0
     horizon_s: float = 2.0
     margin_m: float = 0.05
     max_speed_margin_m: float = 0.3

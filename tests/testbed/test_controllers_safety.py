@@ -74,6 +74,13 @@ def test_safety_filter_replaces_a_command_into_a_forecast_agent_and_keeps_a_clea
     assert why and (v, w) != (1.2, 0.0)
     rare = Forecast(near.trajectories, np.full((1, 1), 0.05), near.radius_m, near.valid)  # only the top mode is always kept
     assert f.filter((1.2, 0.0), obs_near, rare, lim, 0.1)[1]
+    # a peaked forecast: 95 % on a mode that walks away, 5 % on the one closing in. The default checks
+    # every mode (as it does all 20 of a uniform cv-noise), so the unlikely one stops the robot; a 0.1
+    # floor would see only the likely mode, as it used to for p2t's small modes
+    away = np.stack([np.full(13, 1.4), 1.5 * tau], axis=1)  # from where it stands, sideways out of the path
+    peaked = Forecast(np.stack([away, near.trajectories[0, 0]])[None], np.array([[0.95, 0.05]]), near.radius_m, near.valid)
+    assert f.probability_floor == 0.0 and f.filter((1.2, 0.0), obs_near, peaked, lim, 0.1)[1]
+    assert SafetyFilter(probability_floor=0.1).filter((1.2, 0.0), obs_near, peaked, lim, 0.1)[1] == ""
 
 
 def test_sampling_counts_its_failure_path_when_an_agent_stands_on_it():
