@@ -65,8 +65,9 @@ def load_generator(path: str | Path = DEFAULT_WEIGHTS) -> tuple[TrajectoryGenera
 class P2TForecaster(ClassAwareForecaster):
     """Registered as ``p2t`` (lazily, in forecaster/models/__init__.py).
 
-    Agent classes (``predict(..., classes=...)``) reach the generator when its checkpoint has a class
-    input (``GeneratorConfig.classes``); otherwise, and without ``classes``, every agent is a pedestrian.
+    Agent classes (``predict(..., classes=...)``) set each non-pedestrian's planning grid
+    (:meth:`cell_scales`) and, when the generator checkpoint has a class input
+    (``GeneratorConfig.classes``), its class embedding; without ``classes`` every agent is a pedestrian.
 
     Attributes: k (modes), seed, rollouts (decoded roll-outs per agent, clustered to k), goals
     (sampled goals per agent; rollouts/goals roll-outs each), kmeans_iters, noise_scale (std of z),
@@ -78,7 +79,9 @@ class P2TForecaster(ClassAwareForecaster):
     implementation, :mod:`forecaster.models.p2t.legacy`, for benchmarks and tests), ablation and
     neutral_scene (``forecaster ablate p2t``: see :meth:`~forecaster.models.p2t.fast.FastPlanner.plan`;
     neutral_scene ignores the scene context and uses the neutral crop), use_classes (False: every
-    agent is a pedestrian whatever the caller says; the class input's ablation, ``p2t-pedestrian``)."""
+    agent is a pedestrian whatever the caller says; the class input's ablation, ``p2t-pedestrian``),
+    reach_weight (goals re-weighted by the learned reward's reachability, ``FastPlanner.features``; 0, off,
+    by default: it did not help on val, see MODEL_CARD.md)."""
 
     name = "p2t"
     needs_scene = True
