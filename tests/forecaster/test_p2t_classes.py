@@ -181,3 +181,16 @@ def test_validation_scores_each_class_with_enough_windows_once():
     assert MIN_CLASS_WINDOWS <= 30 and r["per_class"]["Biker"]["n"] == 1
     assert r["per_class"]["Car"]["min_fde_px"] == pytest.approx(0.0, abs=1e-6) and r["score"] == pytest.approx(0.0, abs=1e-6)
     assert r["per_class"]["Biker"]["min_fde_px"] == pytest.approx(10.0, abs=1e-4)
+
+
+def test_ablation_runs_no_class_only_where_some_window_is_not_a_pedestrian(tmp_path, sdd_root):
+    from forecaster.data.trajnet import read_trajnet_csv
+    from forecaster.models.p2t.ablate import VARIANTS, default_variants
+
+    rows = ["metaId,sceneId,trackId,frame,x,y,label"]
+    for m, lab in enumerate(("Pedestrian", "Biker")):
+        rows += [f"{m},gates_8,{m},{12 * t},{100 + t},{200 + m},{lab}" for t in range(20)]
+    (tmp_path / "mixed.csv").write_text("\n".join(rows) + "\n")
+    mixed = read_trajnet_csv(tmp_path / "mixed.csv", sdd_root)
+    assert default_variants(mixed) == tuple(VARIANTS) and "no-class" in VARIANTS
+    assert "no-class" not in default_variants(mixed.select(np.array([0])))
