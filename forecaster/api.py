@@ -96,8 +96,9 @@ class SceneFreeForecaster:
 class ClassAwareForecaster:
     """Declares that ``predict`` also takes the agents' classes, ``predict(history, scene, classes=...)``
     with ``classes`` str [N] SDD labels (``Pedestrian``, ``Biker``, ``Skater``, ``Cart``, ``Car``,
-    ``Bus``). Callers that know the classes (the testbed loop, ``forecaster eval --agent-class``)
-    pass them through :func:`safe_predict`; without them the forecaster must assume pedestrians."""
+    ``Bus``). Callers that know the classes (the testbed loop; ``forecaster eval`` for a CSV with a
+    ``label`` column) pass them through :func:`safe_predict`; without them the forecaster must assume
+    pedestrians."""
 
 
 @runtime_checkable

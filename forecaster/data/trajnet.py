@@ -157,12 +157,15 @@ def _window_labels(path: str, meta: np.ndarray, labels: np.ndarray) -> np.ndarra
         raise TrajnetFormatError(f"{path}: metaId {int(meta[i])} has several labels {sorted(set(labels[i]))}; expected one per window")
     unknown = sorted(set(labels[:, 0].tolist()) - set(LABELS))
     if unknown:
-        raise TrajnetFormatError(f"{path}: label(s) {unknown} are not SDD classes; expected one of {', '.join(LABELS)}")
+        i = int(np.nonzero(labels[:, 0] == unknown[0])[0][0])
+        raise TrajnetFormatError(f"{path}: label(s) {unknown} are not SDD classes (first at metaId {int(meta[i])}); "
+                                 f"expected one of {', '.join(LABELS)}")
     return labels[:, 0].astype(str)
 
 
 def read_trajnet_csv(path: str | Path, root: Path | None = None) -> TrajnetSamples:
-    """Read a TrajNet-format CSV (header ``metaId,sceneId,trackId,frame,x,y``). Whitespace around a field
+    """Read a TrajNet-format CSV (header ``metaId,sceneId,trackId,frame,x,y``, optionally ``,label``: the
+    window's agent class). Whitespace around a field
     and blank lines are ignored; every error names the file and, where it applies, the line."""
     path = Path(path)
     if not path.is_file():

@@ -10,8 +10,8 @@ with the same sampling seed (so the random draws line up as far as the variant a
 * ``neutral-crop``: scene inputs replaced by the neutral crop (grey, all walkable, no labels).
 * ``z=0``: the generator's noise switched off.
 * ``no-plans``: every plan replaced by the start cell alone (the generator attends to nothing ahead).
-* ``no-class``: every agent given to the generator as a pedestrian (the class input's ablation; the
-  same as ``p2t`` on pedestrian-only sets such as TrajNet's).
+* ``no-class``: every agent forecast as a pedestrian: no speed-normalised grid, no class embedding
+  (the class input's ablation; the same as ``p2t`` on pedestrian-only sets such as TrajNet's).
 * ``cv-noise``: the baseline, for reference.
 """
 

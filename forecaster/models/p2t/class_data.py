@@ -18,8 +18,8 @@ import numpy as np
 from forecaster.data.annotations import annotated_scenes
 from forecaster.data.class_windows import class_windows
 from forecaster.data.scales import load_scales
-from forecaster.data.trajnet import VAL_VIDEOS, TrajnetSamples
-from forecaster.models.p2t.dataset import GridData, build_grid_data, cache_dir
+from forecaster.data.trajnet import VAL_VIDEOS, WINDOW, TrajnetSamples
+from forecaster.models.p2t.dataset import GridData, cache_dir, samples_grid_data
 from forecaster.models.p2t.generator import class_index
 from forecaster.models.p2t.grid import GridSpec
 
@@ -52,37 +52,32 @@ def class_samples(videos: list[str], data: str | Path | None = None, stride: int
     return TrajnetSamples(
         meta_id=np.arange(n, dtype=np.int64), scene_id=np.array([r[0] for r in rows], dtype=str),
         track_id=np.array([r[2] for r in rows], dtype=np.int64),
-        frames=np.array([r[3] for r in rows], dtype=np.int64).reshape(n, 20),
-        xy_px=np.array([r[4] for r in rows], dtype=np.float64).reshape(n, 20, 2),
+        frames=np.array([r[3] for r in rows], dtype=np.int64).reshape(n, WINDOW),
+        xy_px=np.array([r[4] for r in rows], dtype=np.float64).reshape(n, WINDOW, 2),
         meters_per_pixel=np.array([scales[r[0]] for r in rows], dtype=np.float64),
         source=f"class windows of {','.join(videos)} (stride {stride})", agent_class=np.array([r[1] for r in rows], dtype=str))
 
 
-def load_class_grid_data(split: str, grid: GridSpec, data: str | Path | None = None, stride: int = 4) -> tuple[GridData, np.ndarray]:
-    """(GridData, class indices int64 [N]) of the non-pedestrian windows of ``split``'s annotated
-    videos, cached on disk like the TrajNet splits."""
-    from forecaster.data import load_scene_assets
+def load_class_grid_data(split: str, grid: GridSpec, data: str | Path | None = None,
+                         stride: int = 4) -> tuple[GridData, np.ndarray, str]:
+    """(GridData, class indices int64 [N], cache tag) of the non-pedestrian windows of ``split``'s
+    annotated videos, cached on disk like the TrajNet splits; the tag names the videos, stride and grid."""
     from forecaster.data.root import resolve_data_root
 
     root = resolve_data_root(data)
     videos = class_videos(split, root)
-    key = hashlib.sha1(f"classes|{root}|{split}|{','.join(videos)}|{stride}|{grid.tag()}".encode()).hexdigest()[:10]
-    path = cache_dir() / f"classes_{split}_{grid.tag()}_{key}.npz"
+    tag = hashlib.sha1(f"classes|{root}|{split}|{','.join(videos)}|{stride}|{grid.tag()}".encode()).hexdigest()[:10]
+    path = cache_dir() / f"classes_{split}_{grid.tag()}_{tag}.npz"
     cls_path = path.with_name(path.stem + "_cls.npy")
     if path.is_file() and cls_path.is_file():
-        return GridData.load(path), np.load(cls_path)
+        return GridData.load(path), np.load(cls_path), tag
     s = class_samples(videos, root, stride)
     if not len(s):
         raise ValueError(f"class windows: no non-pedestrian windows in the {split} videos {videos} of {root}")
-    scenes = {}
-    for sc in s.scenes:
-        a = load_scene_assets(sc, root)
-        scenes[sc] = (a.image, a.walkable, a.ynet_mask)
-    gd = build_grid_data(s.history_px, s.future_px, s.meters_per_pixel, s.scene_id, s.meta_id, scenes, grid)
-    cls = class_index(s.agent_class)
+    gd, cls = samples_grid_data(s, grid, root), class_index(s.agent_class)
     gd.save(path)
     np.save(cls_path, cls)
-    return gd, cls
+    return gd, cls, tag
 
 
 __all__ = ["CLASS_SPLITS", "class_samples", "class_videos", "load_class_grid_data"]

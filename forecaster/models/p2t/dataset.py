@@ -185,9 +185,21 @@ def build_grid_data(history_px: np.ndarray, future_px: np.ndarray | None, meters
                     np.asarray(meta_id, np.int64))
 
 
+def samples_grid_data(samples, grid: GridSpec, root: Path) -> GridData:
+    """GridData of TrajNet-format samples (crops cut from each scene's assets under ``root``)."""
+    from forecaster.data import load_scene_assets
+
+    scenes = {}
+    for sc in samples.scenes:
+        a = load_scene_assets(sc, root)
+        scenes[sc] = (a.image, a.walkable, a.ynet_mask)
+    return build_grid_data(samples.history_px, samples.future_px, samples.meters_per_pixel, samples.scene_id,
+                           samples.meta_id, scenes, grid)
+
+
 def load_grid_data(split: str, grid: GridSpec, data=None, verbose: bool = True) -> GridData:
     """GridData of a TrajNet split (``train``, ``val``, ``test``), cached on disk."""
-    from forecaster.data import load_scene_assets, load_split
+    from forecaster.data import load_split
     from forecaster.data.root import resolve_data_root
 
     root = resolve_data_root(data)
@@ -195,13 +207,7 @@ def load_grid_data(split: str, grid: GridSpec, data=None, verbose: bool = True) 
     path = cache_dir() / f"{split}_{grid.tag()}_{key}.npz"
     if path.is_file():
         return GridData.load(path)
-    samples = load_split(split, root)
-    scenes = {}
-    for sc in samples.scenes:
-        a = load_scene_assets(sc, root)
-        scenes[sc] = (a.image, a.walkable, a.ynet_mask)
-    gd = build_grid_data(samples.history_px, samples.future_px, samples.meters_per_pixel, samples.scene_id,
-                         samples.meta_id, scenes, grid)
+    gd = samples_grid_data(load_split(split, root), grid, root)
     gd.save(path)
     if verbose:
         print(f"p2t: cached {len(gd)} {split} agents ({grid.tag()}) at {path}")

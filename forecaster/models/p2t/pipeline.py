@@ -14,7 +14,8 @@ the same training config and a finished history, so an interrupted run goes on w
 
 The config is ``forecaster/models/p2t/train_p2t.json`` (``--config`` for another one); its
 ``file`` entries name the outputs inside ``DIR`` and its ``init`` entry names an earlier stage's
-file. The last stage's file is the ``p2t`` forecaster's checkpoint (``p2t_generator.pt``).
+file. Stage 4's file (``p2t_generator.pt``) is the ``p2t`` forecaster's checkpoint; stage 5's
+(``p2t_generator_classes.pt``) is kept for the record, not used by default (MODEL_CARD.md, "Agent classes").
 """
 
 from __future__ import annotations

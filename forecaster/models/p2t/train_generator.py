@@ -123,13 +123,10 @@ def concat_splits(a: SplitData, b: SplitData) -> SplitData:
 def prepare_class_split(split: str, planner: PlannerModels, data=None, log=sys.stderr, seed: int = 0,
                         stride: int = VAL_CLASS_STRIDE) -> SplitData:
     """The non-pedestrian windows of ``split``'s annotated videos (:mod:`forecaster.models.p2t.class_data`), planned."""
-    import hashlib
+    from forecaster.models.p2t.class_data import load_class_grid_data
 
-    from forecaster.models.p2t.class_data import class_videos, load_class_grid_data
-
-    gd, cls = load_class_grid_data(split, planner.grid, data, stride)
-    videos = hashlib.sha1(",".join(class_videos(split, data)).encode()).hexdigest()[:8]
-    sd = _planned(gd, f"classes_{split}_k{stride}_{videos}", planner, log, seed)
+    gd, cls, tag = load_class_grid_data(split, planner.grid, data, stride)
+    sd = _planned(gd, f"classes_{split}_{tag}", planner, log, seed)
     return SplitData(sd.gd, sd.feats, sd.plans, cls)
 
 
