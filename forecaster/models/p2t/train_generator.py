@@ -341,8 +341,7 @@ def train_generator(cfg: GenTrainConfig, out: str | Path | None = None, data=Non
             run.append(float(loss.detach()))
             bar.set_postfix(loss=f"{np.mean(run[-50:]):.3f}", refresh=False)
         val = {name: validate(model, sd, size, cfg) for name, sd in val_sds.items()}
-        val["score"] = sum(v["score"] for v in val.values())
-        rec = {"epoch": epoch + 1, "stage": stage, "train_loss": float(np.mean(run)), **flat_val(val),
+        rec = {"epoch": epoch + 1, "stage": stage, "train_loss": float(np.mean(run)), **history_val(val),
                "epoch_s": time.perf_counter() - t0}
         val = rec["val"]
         history.append(rec)
@@ -375,10 +374,11 @@ def training_data(cfg: GenTrainConfig, planner: PlannerModels, data, log) -> tup
     return train_sd, val_sds
 
 
-def flat_val(val: dict) -> dict:
-    """History entries: ``val`` is the TrajNet-val figures plus the selection ``score`` (the sum over
-    the validation sets), ``val_classes`` the class windows' figures (per class too) when there are any."""
-    rec = {"val": {**val["val"], "score": val["score"]}}
+def history_val(val: dict) -> dict:
+    """History entries of the validation sets ``val`` ({name: figures}): ``val`` is the TrajNet-val
+    figures with the selection ``score`` (the sum over the sets), ``val_classes`` the class windows'
+    figures (per class too) when there are any."""
+    rec = {"val": {**val["val"], "score": sum(v["score"] for v in val.values())}}
     if "val_classes" in val:
         rec["val_classes"] = val["val_classes"]
     return rec
