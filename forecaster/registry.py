@@ -39,6 +39,8 @@ _REGISTRY: dict[str, RegistryEntry] = {
                          "seed paper: goal heatmap + max-ent IRL reward + grid plans + attention-GRU generator, 200 roll-outs k-means'd to K"),
     "p2t-pedestrian": RegistryEntry("forecaster.models:make_p2t_pedestrian",
                                     "p2t with every agent forecast as a pedestrian (the ablation of its class input)"),
+    "p2t-no-cv": RegistryEntry("forecaster.models:make_p2t_no_cv",
+                               "p2t without its constant-velocity mode (the ablation of that mode)"),
 }
 
 

@@ -85,7 +85,8 @@ def pairs(run_a: str, fa: str, run_b: str, fb: str) -> None:
     keys = sorted(set(a) & set(b))
     ra, rb = [a[k] for k in keys], [b[k] for k in keys]
     row = [f"n={len(keys)}"]
-    for name in ("success", "at_fault", "avoidable_at_fault", "timeout", "freeze_time_s", "time_to_goal_s"):
+    for name in ("success", "at_fault", "avoidable_at_fault", "timeout", "freeze_time_s", "time_to_goal_s",
+                 "episode_min_ade_m"):
         m = METRICS[name].fn
         row.append(f"{name} {np.nanmean([m(r) for r in ra]):.3f} -> {np.nanmean([m(r) for r in rb]):.3f}")
     xa, xb = np.array([AT_FAULT(r) for r in ra], bool), np.array([AT_FAULT(r) for r in rb], bool)

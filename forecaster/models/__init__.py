@@ -19,4 +19,12 @@ def make_p2t_pedestrian(k: int = 20, seed: int = 0, **kwargs):
     return f
 
 
-__all__ = ["ConstantVelocity", "ConstantVelocityNoise", "Oracle", "Static", "make_p2t", "make_p2t_pedestrian"]
+def make_p2t_no_cv(k: int = 20, seed: int = 0, **kwargs):
+    """``p2t`` without the constant-velocity mode (all K modes from the generator): that mode's ablation."""
+    f = make_p2t(k=k, seed=seed, cv_mode=False, **kwargs)
+    f.name = "p2t-no-cv"
+    return f
+
+
+__all__ = ["ConstantVelocity", "ConstantVelocityNoise", "Oracle", "Static", "make_p2t", "make_p2t_no_cv",
+           "make_p2t_pedestrian"]

@@ -36,7 +36,7 @@ def scene():
 @needs_weights
 @pytest.mark.parametrize("with_scene", [False, True])
 def test_fast_path_equals_legacy(with_scene):
-    f = P2TForecaster(rollouts=60, goals=10)
+    f = P2TForecaster(rollouts=60, goals=10, cv_mode=False)  # the legacy path predates the CV mode
     ctx = scene() if with_scene else None
     h = histories()
     new, old = f.predict(h, ctx), legacy_predict(f, h, ctx)
@@ -50,7 +50,7 @@ def test_fast_path_equals_legacy(with_scene):
 @needs_weights
 def test_fast_path_chunks_like_legacy():
     # more agents than one chunk: the random stream is consumed chunk by chunk in the same order
-    f = P2TForecaster(rollouts=40, goals=8, chunk=4)
+    f = P2TForecaster(rollouts=40, goals=8, chunk=4, cv_mode=False)
     h = histories(9, seed=3)
     np.testing.assert_allclose(f.predict(h, scene()).trajectories, legacy_predict(f, h, scene()).trajectories, atol=1e-4)
 
@@ -99,7 +99,7 @@ def test_num_threads_is_honoured(monkeypatch):
 
 @needs_weights
 def test_raster_cache_follows_the_scene_arrays():
-    f = P2TForecaster(rollouts=20, goals=5)
+    f = P2TForecaster(rollouts=20, goals=5, cv_mode=False)  # compared with the legacy path
     h = histories(3)
     a = scene()
     f.predict(h, a)

@@ -73,3 +73,21 @@ def test_real_scene_beats_constant_velocity(sdd_root):
     cv, _, _ = evaluate(load_forecaster("cv"), s, sdd_root)
     assert traj.shape == (24, 20, 12, 2) and np.isfinite(traj).all()
     assert res.min_ade_px < cv.min_ade_px and res.min_fde_px < cv.min_fde_px
+
+
+def test_cv_mode_replaces_the_least_likely_mode_only():
+    # a runner at 4.5 m/s: one mode is exactly its constant-velocity extrapolation, in the slot of the
+    # least likely generator mode, with that mode's probability; every other mode is the generator's
+    h = straight_history(2, v=(4.5, 0.0))
+    with_cv = load_forecaster("p2t", **FAST).predict(h, small_scene())
+    without = load_forecaster("p2t", cv_mode=False, **FAST).predict(h, small_scene())
+    t = 0.4 * np.arange(1, 13)
+    cv = h[:, -1][:, None] + np.array([4.5, 0.0]) * t[:, None]
+    np.testing.assert_array_equal(with_cv.probabilities, without.probabilities)
+    for i in range(2):
+        j = int(np.argmin(without.probabilities[i]))
+        np.testing.assert_allclose(with_cv.trajectories[i, j], cv[i], atol=1e-9)
+        others = np.arange(20) != j
+        np.testing.assert_array_equal(with_cv.trajectories[i, others], without.trajectories[i, others])
+        # the generator's own modes fall short of the runner's pace: the CV mode adds what they miss
+        assert np.linalg.norm(without.trajectories[i, :, -1] - cv[i, -1], axis=-1).min() > 0.5

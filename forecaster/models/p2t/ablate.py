@@ -12,6 +12,7 @@ with the same sampling seed (so the random draws line up as far as the variant a
 * ``no-plans``: every plan replaced by the start cell alone (the generator attends to nothing ahead).
 * ``no-class``: every agent forecast as a pedestrian: no speed-normalised grid, no class embedding
   (the class input's ablation; the same as ``p2t`` on pedestrian-only sets such as TrajNet's).
+* ``no-cv-mode``: no constant-velocity mode in place of the least likely one (all K modes decoded).
 * ``cv-noise``: the baseline, for reference.
 """
 
@@ -32,6 +33,7 @@ VARIANTS: dict[str, dict] = {
     "z=0": {"noise_scale": 0.0},
     "no-plans": {"ablation": "no_plans"},
     "no-class": {"use_classes": False},
+    "no-cv-mode": {"cv_mode": False},
 }
 
 

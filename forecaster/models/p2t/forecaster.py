@@ -7,6 +7,9 @@ and the ``rollouts`` decoded trajectories are clustered to K modes by weighted k
 (farthest-point initialisation, deterministic); a mode's probability is its cluster's share of
 the roll-outs. More roll-outs cover the distribution better and cost time linearly (the decoder
 dominates); see forecaster/weights/MODEL_CARD_generator.md.
+Finally the least likely mode is replaced by the agent's constant-velocity extrapolation
+(:meth:`P2TForecaster.with_cv_mode`): the generator learned pedestrians' speeds and undershoots
+fast agents, and the smallest cluster is the cheapest mode to give up.
 
 Works on any scene: crops are cut from the :class:`~forecaster.api.SceneContext` (image,
 walkable, semantic, meters_per_pixel). Without a scene (``None``, e.g. the synthetic plaza) the
@@ -26,7 +29,7 @@ from forecaster.api import ClassAwareForecaster, Prediction, SceneContext
 from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
 from forecaster.checkpoint import load_checked
 from forecaster.digest import source_digest
-from forecaster.models.baselines import ConstantVelocityNoise, fit_velocity
+from forecaster.models.baselines import ConstantVelocityNoise, extrapolate, fit_velocity
 from forecaster.models.p2t.dataset import (
     CHANNELS, MAX_PATH, NEUTRAL_METERS_PER_PIXEL, GridData, agent_frames, extract_crops, neutral_grid_data,
 )
@@ -81,7 +84,8 @@ class P2TForecaster(ClassAwareForecaster):
     neutral_scene ignores the scene context and uses the neutral crop), use_classes (False: every
     agent is a pedestrian whatever the caller says; the class input's ablation, ``p2t-pedestrian``),
     reach_weight (goals re-weighted by the learned reward's reachability, ``FastPlanner.features``; 0, off,
-    by default: it did not help on val, see MODEL_CARD.md)."""
+    by default: it did not help on val, see MODEL_CARD.md), cv_mode (the constant-velocity extrapolation
+    replaces the least likely mode, see :meth:`with_cv_mode`; on by default, off for ``p2t-no-cv``)."""
 
     name = "p2t"
     needs_scene = True
@@ -90,13 +94,14 @@ class P2TForecaster(ClassAwareForecaster):
                  noise_scale: float = 1.0, weights: str | Path | None = None, chunk: int = 64,
                  num_threads: int | None = 1, vi_tol: float | None = VI_TOL, legacy: bool = False,
                  ablation: str = "none", neutral_scene: bool = False, use_classes: bool = True,
-                 reach_weight: float = 0.0):
+                 reach_weight: float = 0.0, cv_mode: bool = True):
         if k < 1 or rollouts < k or goals < 1:
             raise ValueError(f"p2t: need k >= 1, rollouts >= k and goals >= 1 (got k={k}, rollouts={rollouts}, goals={goals})")
         if ablation not in ABLATIONS or (legacy and (ablation != "none" or neutral_scene)):
             raise ValueError(f"p2t: ablation must be one of {ABLATIONS} (not with legacy=True), got {ablation!r}")
         self.ablation, self.neutral_scene, self.use_classes = ablation, neutral_scene, use_classes
         self.reach_weight = float(reach_weight)
+        self.cv_mode = bool(cv_mode) and k >= 2  # with one mode, CV would be all of the forecast
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"p2t: num_threads must be >= 1 or None, got {num_threads}")
         self.k, self.seed, self.rollouts, self.goals = k, seed, rollouts, min(goals, rollouts)
@@ -115,7 +120,8 @@ class P2TForecaster(ClassAwareForecaster):
                        **({"ablation": ablation} if ablation != "none" else {}),
                        **({"neutral_scene": True} if neutral_scene else {}),
                        **({} if use_classes else {"use_classes": False}),
-                       **({"reach_weight": reach_weight} if reach_weight else {})}
+                       **({"reach_weight": reach_weight} if reach_weight else {}),
+                       **({} if self.cv_mode else {"cv_mode": False})}
 
     def checkpoint_id(self) -> str:
         """Digest of the generator checkpoint (it embeds the goal/reward planner snapshot), the inference
@@ -220,7 +226,23 @@ class P2TForecaster(ClassAwareForecaster):
         world_px = local_to_world(modes, gd.origin_px, gd.heading)
         traj[ok] = world_px * mpp
         prob[ok] = p.numpy()
+        if self.cv_mode:
+            traj[ok] = self.with_cv_mode(traj[ok], prob[ok], hm)
         return Prediction(traj, prob)
+
+    @staticmethod
+    def with_cv_mode(traj: np.ndarray, prob: np.ndarray, history_m: np.ndarray) -> np.ndarray:
+        """``traj`` [N, K, 12, 2] m with each agent's least likely mode replaced by its constant-velocity
+        extrapolation (that mode's probability kept).
+
+        Why: the generator learned pedestrians' speeds, so its roll-outs pull a fast agent's speed
+        towards a walker's (a 4.5 m/s runner's 20 modes all fall 1.3-1.6 m short after 1.2 s in the
+        loop), while k-means' smallest cluster holds a few stray roll-outs. "It keeps going" is
+        the hypothesis the model misses. On TrajNet val it lowered minFDE 11.42 -> 10.88 px
+        (MODEL_CARD.md, "The constant-velocity mode")."""
+        out = traj.copy()
+        out[np.arange(len(out)), np.argmin(prob, axis=1)] = extrapolate(history_m, fit_velocity(history_m, 4))
+        return out
 
 
 @contextmanager
