@@ -236,8 +236,8 @@ class P2TForecaster(ClassAwareForecaster):
         extrapolation (that mode's probability kept).
 
         Why: the generator learned pedestrians' speeds, so its roll-outs pull a fast agent's speed
-        towards a walker's (a 4.5 m/s runner's 20 modes all fall 1.3-1.6 m short after 1.2 s in the
-        loop), while k-means' smallest cluster holds a few stray roll-outs. "It keeps going" is
+        towards a walker's (in the loop, a 4.5 m/s runner's 3 most likely modes fell 1.3-1.6 m short
+        after 1.2 s), while k-means' smallest cluster holds a few stray roll-outs. "It keeps going" is
         the hypothesis the model misses. On TrajNet val it lowered minFDE 11.42 -> 10.88 px
         (MODEL_CARD.md, "The constant-velocity mode")."""
         out = traj.copy()
