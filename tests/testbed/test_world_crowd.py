@@ -205,12 +205,10 @@ def test_replayed_agents_match_the_raw_annotations(sdd_root):
 
 
 @pytest.mark.sdd
-def test_sim_only_bench_figures(sdd_root):
-    # the figures `testbed bench` prints for the bare simulation; their speed is a benchmark's to
-    # measure (it failed here at 1.06 s against a 1.0 s bound while a sweep loaded both cores)
+def test_sim_only_speed(sdd_root):
     out = simulate_only("little_0", 0.0, None, sdd_root)
     assert out["steps"] >= 500 and out["agents_max"] >= 10
-    assert 0.0 < out["wall_s_per_60s_episode"] < float("inf"), out
+    assert out["wall_s_per_60s_episode"] < 1.0, out
 
 
 @pytest.mark.sdd
