@@ -215,9 +215,9 @@ class P2TForecaster(ClassAwareForecaster):
         gd, mpp = self.grid_data(hm, scene, self.cell_scales(hm, None if cls is None else cls[ok]))
         cell_px = gd.cell_px
         # CV velocity from the NaN-padded history (world, m/s) -> agent frame, cells per step
-        v = fit_velocity(hm, 4) / mpp
+        v_world = fit_velocity(hm, 4)  # m/s; also the CV mode's velocity
         rot = rotation(gd.heading)
-        v_local = np.einsum("nji,nj->ni", rot, v) / cell_px[:, None] * FORECAST_DT_S
+        v_local = np.einsum("nji,nj->ni", rot, v_world / mpp) / cell_px[:, None] * FORECAST_DT_S
         uniform = scene is None or scene.image is None
         with torch.inference_mode():
             cand = self.sample_candidates(gd, v_local, gen, uniform, None if cls is None else cls[ok])
@@ -227,13 +227,13 @@ class P2TForecaster(ClassAwareForecaster):
         traj[ok] = world_px * mpp
         prob[ok] = p.numpy()
         if self.cv_mode:
-            traj[ok] = self.with_cv_mode(traj[ok], prob[ok], hm)
+            traj[ok] = self.with_cv_mode(traj[ok], prob[ok], extrapolate(hm, v_world))
         return Prediction(traj, prob)
 
     @staticmethod
-    def with_cv_mode(traj: np.ndarray, prob: np.ndarray, history_m: np.ndarray) -> np.ndarray:
+    def with_cv_mode(traj: np.ndarray, prob: np.ndarray, cv_traj: np.ndarray) -> np.ndarray:
         """``traj`` [N, K, 12, 2] m with each agent's least likely mode replaced by its constant-velocity
-        extrapolation (that mode's probability kept).
+        extrapolation ``cv_traj`` [N, 12, 2] m (that mode's probability kept).
 
         Why: the generator learned pedestrians' speeds, so its roll-outs pull a fast agent's speed
         towards a walker's (in the loop, a 4.5 m/s runner's 3 most likely modes fell 1.3-1.6 m short
@@ -241,7 +241,7 @@ class P2TForecaster(ClassAwareForecaster):
         the hypothesis the model misses. On TrajNet val it lowered minFDE 11.42 -> 10.88 px
         (MODEL_CARD.md, "The constant-velocity mode")."""
         out = traj.copy()
-        out[np.arange(len(out)), np.argmin(prob, axis=1)] = extrapolate(history_m, fit_velocity(history_m, 4))
+        out[np.arange(len(out)), np.argmin(prob, axis=1)] = cv_traj
         return out
 
 
