@@ -43,7 +43,7 @@ from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
 from testbed.control.safety import AgentTracker, SafetyFilter
-from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots
+from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots, nearest_per_stage
 from testbed.scenario.spec import RobotLimits
 
 if TYPE_CHECKING:
@@ -63,7 +63,7 @@ class MPCController(PathTracking):
         self.options = MPCOptions.from_dict({**_asdict(base), **overrides}) if overrides else base
         o = self.options
         solvers = (o.solver,) + ((o.fallback_solver,) if o.fallback_solver not in ("none", o.solver) else ())
-        self.shape = ProblemShape(o.horizon_steps, o.step_s, o.agent_slots, o.static_slots, solvers, o.max_iter, o.tol)
+        self.shape = ProblemShape(o.horizon_steps, o.step_s, o.agent_rows, o.static_slots, solvers, o.max_iter, o.tol)
         self.t_s = o.step_s * np.arange(1, o.horizon_steps + 1)
         self._problem: MPCProblem | None = None
         self.limits = RobotLimits()
@@ -186,8 +186,11 @@ class MPCController(PathTracking):
         static_all = np.full((o.static_slots, 2), PARK_OFFSET_M) + origin
         static_all[: len(static)] = static
         x_init = np.concatenate([[0.0, 0.0], robot[2:5]])
+        rows = (slots.positions, slots.clearance_m, slots.weight)
+        if o.agent_rows < o.agent_slots:
+            rows = nearest_per_stage(slots, plan_xy[1:], o.agent_rows)
         p = prob.pack_params(
-            x_init, carrot, heading, slots.positions - origin, slots.clearance_m, slots.weight, static_all - origin,
+            x_init, carrot, heading, rows[0] - origin, rows[1], rows[2], static_all - origin,
             self.limits.radius_m + o.static_margin_m, self._weights,
         )  # fmt: skip
         w0 = self._to_local(guess, origin)

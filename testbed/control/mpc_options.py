@@ -22,6 +22,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "step_s": _range(0.05, 1.0),
     "max_agents": _range(0, 64),
     "max_modes": _range(1, 20),
+    "stage_rows": _range(0, 1280),
     "static_slots": _range(0, 64),
     "consider_radius_m": _range(0.0, math.inf, True),
     "min_mode_probability": _range(0.0, 1.0),
@@ -61,7 +62,7 @@ class MPCOptions:
     """Options of :class:`testbed.control.mpc.MPCController` (``load_controller('mpc', **options)``).
 
     Structural options (``horizon_steps``, ``step_s``, ``max_agents``, ``max_modes``,
-    ``static_slots``, ``solver``, ``fallback_solver``, ``max_iter``, ``tol``) fix the
+    ``stage_rows``, ``static_slots``, ``solver``, ``fallback_solver``, ``max_iter``, ``tol``) fix the
     NLP, which is built once and cached per process; everything else only changes its
     parameters.
 
@@ -70,6 +71,9 @@ class MPCOptions:
         step_s: MPC step (the forecast's 0.4 s grid is interpolated onto it).
         max_agents: agents with constraint slots (nearest first); slots = max_agents × max_modes.
         max_modes: modes per agent (most likely first) given a slot.
+        stage_rows: agent constraint rows per NLP stage. 0 (default): one row per slot, every slot at
+            every stage. n > 0: n rows, filled at each stage with the n slots nearest the warm-start
+            plan there (``slots.nearest_per_stage``), so the solver's size follows n, not the slots.
         static_slots: obstacle-boundary points (nearest to the previous plan) constrained per step.
         consider_radius_m: agents farther than this from the robot get no slot.
         min_mode_probability: modes below this probability get no slot (an agent's most likely mode always does).
@@ -118,6 +122,7 @@ class MPCOptions:
     step_s: float = 0.3
     max_agents: int = 10
     max_modes: int = 3
+    stage_rows: int = 0
     static_slots: int = 12
     consider_radius_m: float = 8.0
     min_mode_probability: float = 0.02
@@ -154,7 +159,7 @@ class MPCOptions:
     safety_jitter_deadband_m: float = SafetyFilter.jitter_deadband_m
 
     def __post_init__(self) -> None:
-        for name in ("horizon_steps", "max_agents", "max_modes", "static_slots", "max_iter"):
+        for name in ("horizon_steps", "max_agents", "max_modes", "stage_rows", "static_slots", "max_iter"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"MPCOptions.{name} must be an int, got {value!r}")
@@ -167,6 +172,11 @@ class MPCOptions:
     @property
     def agent_slots(self) -> int:
         return self.max_agents * self.max_modes
+
+    @property
+    def agent_rows(self) -> int:
+        """Agent constraint rows per NLP stage: every slot, or ``stage_rows`` of them when fewer."""
+        return min(self.stage_rows, self.agent_slots) if self.stage_rows else self.agent_slots
 
     @classmethod
     def from_dict(cls, options: dict[str, Any]) -> "MPCOptions":

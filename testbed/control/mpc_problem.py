@@ -10,9 +10,11 @@ Constraints, in stage order: the dynamics gap ``x_1 - F(x_0, u_0)``, the initial
 ``x_0 - x_init``, then for k = 1..N-1 the gap ``x_{k+1} - F(x_k, u_k)`` followed by stage
 k's path constraints, and finally stage N's path constraints. Path constraints of stage k:
 
-* agent slot j:  ``‖p_k − a_{j,k}‖ + s_agent,k / max(w_j, w_min) ≥ d_j``  — one slack per stage
-  shared by the slots, scaled by each mode's relative probability ``w_j`` (a rare mode may be
-  violated more for the same slack, i.e. the penalty is probability-weighted);
+* agent row j:  ``‖p_k − a_{j,k}‖ + s_agent,k / max(w_{j,k}, w_min) ≥ d_{j,k}``  — one slack per stage
+  shared by the rows, scaled by each mode's relative probability ``w_{j,k}`` (a rare mode may be
+  violated more for the same slack, i.e. the penalty is probability-weighted). Position, distance
+  and weight are parameters per row *and stage*, so a row may hold a different agent × mode slot at
+  each stage (``MPCOptions.stage_rows``);
 * obstacle slot i:  ``‖p_k − o_i‖ + s_static,k ≥ d_static``.
 
 Speed, turn rate, acceleration limits and ``s ≥ 0`` are variable bounds. The cost sums, per
@@ -51,7 +53,7 @@ class ProblemShape:
     Attributes:
         horizon_steps: N.
         step_s: MPC step.
-        agent_slots: S, agent × mode constraint slots.
+        agent_slots: S, agent constraint rows per stage (one agent × mode slot each).
         static_slots: O, obstacle-point constraint slots.
         solvers: solver plugins to build (``fatrop``, ``ipopt``).
         max_iter: iteration limit.
@@ -103,8 +105,8 @@ class MPCProblem:
         carrot = ca.SX.sym("carrot", 2, n)  # column k-1 = carrot of stage k
         heading = ca.SX.sym("heading", 2, n)  # (cos, sin) of the path direction at the carrot
         agent = ca.SX.sym("agent", 2 * n, s_n)  # column j = slot j, rows (x1, y1, x2, y2, ...)
-        agent_d = ca.SX.sym("agent_d", s_n)
-        agent_w = ca.SX.sym("agent_w", s_n)
+        agent_d = ca.SX.sym("agent_d", s_n, n)  # column k-1 = stage k
+        agent_w = ca.SX.sym("agent_w", s_n, n)
         static = ca.SX.sym("static", 2, o_n)
         static_d = ca.SX.sym("static_d")
         wts = dict(zip(WEIGHT_NAMES, ca.vertsplit(ca.SX.sym("weights", len(WEIGHT_NAMES)))))
@@ -128,7 +130,7 @@ class MPCProblem:
 
         # ---- constraints (stage order) and cost
         g, eq, cost = [], [], 0
-        inv_w = 1.0 / ca.fmax(agent_w, wts["min_slack_weight"])
+        inv_w = 1.0 / ca.fmax(agent_w, wts["min_slack_weight"])  # [S, N]
         for k in range(n + 1):
             if k < n:
                 g.append(xs[k + 1] - _rk4(xs[k], us[k][:2], shape.step_s))
@@ -148,9 +150,10 @@ class MPCProblem:
                 dx = pos[0] - agent[2 * (k - 1), :].T
                 dy = pos[1] - agent[2 * (k - 1) + 1, :].T
                 d = ca.sqrt(dx**2 + dy**2 + 1e-6)
-                g.append(d + s_agent * inv_w - agent_d)
+                d_k, w_k = agent_d[:, k - 1], agent_w[:, k - 1]
+                g.append(d + s_agent * inv_w[:, k - 1] - d_k)
                 eq += [False] * s_n
-                cost += wts["w_proximity"] * ca.dot(agent_w, ca.exp(-(d - agent_d) / wts["proximity_length_m"]))
+                cost += wts["w_proximity"] * ca.dot(w_k, ca.exp(-(d - d_k) / wts["proximity_length_m"]))
             if o_n:
                 d = ca.sqrt((pos[0] - static[0, :].T) ** 2 + (pos[1] - static[1, :].T) ** 2 + 1e-6)
                 g.append(d + s_static - static_d)
@@ -167,15 +170,20 @@ class MPCProblem:
 
     # ---- packing helpers
     def pack_params(self, x_init, carrot, heading, agent, agent_d, agent_w, static, static_d, weights) -> np.ndarray:
-        """Parameter vector. carrot [N, 2], heading [N, 2] unit vectors, agent [S, N, 2], static [O, 2] (solve frame)."""
-        n = self.shape.horizon_steps
+        """Parameter vector. carrot [N, 2], heading [N, 2] unit vectors, agent [S, N, 2], agent_d and
+        agent_w [S, N] per stage or [S] for every stage, static [O, 2] (solve frame)."""
+        n, s_n = self.shape.horizon_steps, self.shape.agent_slots
+
+        def per_stage(a) -> np.ndarray:  # [S] or [S, N] -> column-major of [S, N] == row-major of [N, S]
+            return np.broadcast_to(np.asarray(a, float).reshape(s_n, -1), (s_n, n)).T.ravel()
+
         parts = [
             np.asarray(x_init, float).ravel(),
             np.asarray(carrot, float).reshape(n, 2).ravel(),  # column-major of [2, N] == row-major of [N, 2]
             np.asarray(heading, float).reshape(n, 2).ravel(),
             np.asarray(agent, float).reshape(-1, 2 * n).ravel(),  # [2N, S] column-major == [S, 2N] row-major
-            np.asarray(agent_d, float).ravel(),
-            np.asarray(agent_w, float).ravel(),
+            per_stage(agent_d),
+            per_stage(agent_w),
             np.asarray(static, float).reshape(-1, 2).ravel(),
             np.atleast_1d(np.asarray(static_d, float)),
             np.asarray(weights, float).ravel(),

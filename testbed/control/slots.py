@@ -142,3 +142,21 @@ def fill_agent_slots(
             mode[s] = k
             s += 1
     return AgentSlots(positions, clearance, weight, agent, mode)
+
+
+def nearest_per_stage(slots: AgentSlots, plan_xy: np.ndarray, n_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(positions [R, N, 2], clearance_m [R, N], weight [R, N]) for an NLP with ``n_rows`` = R agent
+    rows per stage: at each MPC step k the R slots whose disc comes nearest the plan ``plan_xy``
+    [N, 2] (the warm start at steps 1..N), by distance minus clearance; parked slots sort last.
+
+    Why: a slot matters at the steps where it is near the robot's path, and the solver's cost grows
+    with the rows per stage, not with the slots behind them; so 20 agents × 3 modes can be
+    constrained through 30 rows per stage."""
+    s_n, n = slots.positions.shape[:2]
+    if not 0 < n_rows <= s_n:
+        raise ValueError(f"nearest_per_stage: need 0 < n_rows <= {s_n} slots, got {n_rows}")
+    gap = np.linalg.norm(slots.positions - np.asarray(plan_xy, float)[None], axis=-1) - slots.clearance_m[:, None]
+    gap[slots.agent < 0] = np.inf
+    order = np.argsort(gap, axis=0, kind="stable")[:n_rows]  # [R, N] slot of row r at step k
+    steps = np.arange(n)[None]
+    return slots.positions[order, steps], slots.clearance_m[order], slots.weight[order]

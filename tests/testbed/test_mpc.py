@@ -229,3 +229,51 @@ def test_options_validated(field, value):
 def test_unknown_option_lists_valid_ones():
     with pytest.raises(ValueError, match="valid options.*horizon_steps"):
         load_controller("mpc", horizon=10)
+
+
+def test_nearest_per_stage_takes_the_slots_near_each_step():
+    # the plan runs along x; slot 0 is beside it at steps 1-2 and far later, slot 1 the other way round,
+    # slot 2 is parked: with one row per stage, row 0 holds slot 0 early and slot 1 late
+    from testbed.control.slots import AgentSlots, nearest_per_stage
+
+    plan = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0]])
+    far = [50.0, 50.0]
+    pos = np.array([[[1.0, 0.5], [2.0, 0.5], far, far], [far, far, [3.0, 0.6], [4.0, 0.6]], [[1e3, 1e3]] * 4])
+    slots = AgentSlots(pos, np.array([0.7, 0.8, 0.0]), np.array([1.0, 0.4, 0.0]), np.array([0, 1, -1]), np.array([0, 0, -1]))
+    p, d, w = nearest_per_stage(slots, plan, 1)
+    np.testing.assert_array_equal(p[0], [[1.0, 0.5], [2.0, 0.5], [3.0, 0.6], [4.0, 0.6]])
+    np.testing.assert_array_equal(d[0], [0.7, 0.7, 0.8, 0.8])
+    np.testing.assert_array_equal(w[0], [1.0, 1.0, 0.4, 0.4])
+    p2, d2, _ = nearest_per_stage(slots, plan, 2)  # the parked slot only ever comes after both agents
+    assert set(d2[:, 0]) == {0.7, 0.8} and p2.shape == (2, 4, 2)
+    with pytest.raises(ValueError, match="n_rows"):
+        nearest_per_stage(slots, plan, 4)
+
+
+def test_stage_rows_keep_a_crowd_clear_with_a_tenth_of_the_rows():
+    # 20 walkers × 3 fanned CV modes (the middle one is the truth) = 60 slots through 6 rows per stage:
+    # the NLP is the 6-row one and the robot keeps the margin to every walker, as with a row per slot
+    from testbed.bench.mpc import _FanCase
+
+    base = {"max_agents": 20, "max_modes": 3, "min_mode_probability": 0.0, "consider_radius_m": 1e3, "safety_filter": False}
+    out = {}
+    for rows in (0, 6):
+        case = _FanCase(20, 3, 0)
+        case.duration_s = 8.0
+        ctrl = MPCController(MPCOptions.from_dict({**base, "stage_rows": rows}))
+        out[rows] = cases.run_case(case, ctrl)
+        assert ctrl.problem.shape.agent_slots == (rows or 60)
+        assert out[rows].stats["fallbacks"] == 0
+    for res in out.values():
+        assert np.nanmin(res.surface_distance()) >= MARGIN - TOL_M
+    np.testing.assert_allclose(out[6].robot[-1, :2], out[0].robot[-1, :2], atol=0.5)
+
+
+def test_bench_times_the_stage_rows_beside_a_row_per_slot():
+    from testbed.bench.mpc import bench_mpc, format_bench
+
+    out = bench_mpc(agents=(2,), modes=(3,), solvers=("fatrop", "sampling"), solves=3, stage_rows=(0, 2, 6))
+    got = [(r["solver"], r["stage_rows"]) for r in out["configs"]]
+    assert got == [("fatrop", 0), ("fatrop", 2), ("sampling", 0)]  # 6 rows >= 6 slots, sampling has no rows
+    assert all(r["solves"] == 3 and r["p95_ms"] > 0 for r in out["configs"])
+    assert "   2 " in format_bench(out).splitlines()[2]
