@@ -111,3 +111,24 @@ def test_cv_mode_gets_its_calibrated_probability():
         np.testing.assert_allclose(ratio, ratio[0], rtol=1e-9)
         assert ratio[0] < 1.0
     assert np.argsort(-calibrated.probabilities[0])[:3].tolist().count(int(np.argmin(kept.probabilities[0]))) == 1
+
+
+def test_a_still_agent_gets_cv_noise_modes_and_a_walker_does_not():
+    # a standing agent: the 2nd..7th least likely modes become cv-noise's first 6 samples (its box wobble);
+    # a 1.2 m/s walker keeps every generator mode but the CV one
+    from forecaster.models.p2t.forecaster import STILL_JITTER_MODES
+
+    h = np.concatenate([straight_history(1, v=(0.0, 0.0)), straight_history(1, v=(1.2, 0.0))])
+    plain = load_forecaster("p2t", still_jitter=0, **FAST).predict(h, small_scene())
+    jitter = load_forecaster("p2t", **FAST).predict(h, small_scene())
+    noise = load_forecaster("cv-noise").predict(h[:1], None).trajectories[0]
+    np.testing.assert_array_equal(jitter.probabilities, plain.probabilities)
+    order = np.argsort(load_forecaster("p2t-cv-kept", still_jitter=0, **FAST).predict(h, small_scene()).probabilities[0], kind="stable")
+    replaced = order[1:1 + STILL_JITTER_MODES]
+    np.testing.assert_allclose(jitter.trajectories[0, replaced], noise[:STILL_JITTER_MODES], atol=1e-9)
+    kept = np.setdiff1d(np.arange(20), replaced)
+    np.testing.assert_array_equal(jitter.trajectories[0, kept], plain.trajectories[0, kept])
+    np.testing.assert_array_equal(jitter.trajectories[1], plain.trajectories[1])
+    # the jitter modes stay near the standing point, the generator's modes they replace wander farther
+    start = h[0, -1]
+    assert np.abs(jitter.trajectories[0, replaced] - start).max() < np.abs(plain.trajectories[0, replaced] - start).max()

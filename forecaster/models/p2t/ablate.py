@@ -13,6 +13,7 @@ with the same sampling seed (so the random draws line up as far as the variant a
 * ``no-class``: every agent forecast as a pedestrian: no speed-normalised grid, no class embedding
   (the class input's ablation; the same as ``p2t`` on pedestrian-only sets such as TrajNet's).
 * ``no-cv-mode``: no constant-velocity mode in place of the least likely one (all K modes decoded).
+* ``no-still-jitter``: still agents keep their generator modes (no cv-noise samples in their place).
 * ``cv-noise``: the baseline, for reference.
 """
 
@@ -34,6 +35,7 @@ VARIANTS: dict[str, dict] = {
     "no-plans": {"ablation": "no_plans"},
     "no-class": {"use_classes": False},
     "no-cv-mode": {"cv_mode": False},
+    "no-still-jitter": {"still_jitter": 0},
 }
 
 

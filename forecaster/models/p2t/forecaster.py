@@ -11,7 +11,9 @@ Finally the least likely mode is replaced by the agent's constant-velocity extra
 (:meth:`P2TForecaster.with_cv_mode`): the generator learned pedestrians' speeds and undershoots
 fast agents, and the smallest cluster is the cheapest mode to give up. That mode gets the probability
 with which it was the closest mode on validation (``CV_MODE_PROBABILITY``), so a planner that keeps
-only the likeliest modes sees it too.
+only the likeliest modes sees it too. For a still agent the next ``STILL_JITTER_MODES`` least likely
+modes become ``cv-noise`` samples (:meth:`P2TForecaster.with_still_jitter`): a parked car or a
+standing pedestrian stays within its box's wobble, where the generator's modes walk off.
 
 Works on any scene: crops are cut from the :class:`~forecaster.api.SceneContext` (image,
 walkable, semantic, meters_per_pixel). Without a scene (``None``, e.g. the synthetic plaza) the
@@ -53,6 +55,9 @@ MAX_CELL_SCALE = 4.0
 # non-pedestrians; docs/p2t_classes/cv_mode_calibration.py). The cluster it replaces held ~0.5 %.
 CV_STILL_SPEED_MPS = 0.3
 CV_MODE_PROBABILITY = {"still": 0.54, "moving": 0.16}
+# Modes of a still agent given to cv-noise samples, chosen on validation among 0 / 3 / 6 / 10: TrajNet
+# val minFDE 10.88 / 10.87 / 10.86 / 10.88 px, gates_8 parked cars 1.96 / 1.76 / 1.60 / 1.49 px (MODEL_CARD.md).
+STILL_JITTER_MODES = 6
 VI_TOL = 1e-3  # per-row early stop of soft value iteration (max |V_t - V_t-1|); see mdp.soft_value_iteration
 
 
@@ -94,7 +99,8 @@ class P2TForecaster(ClassAwareForecaster):
     by default: it did not help on val, see MODEL_CARD.md), cv_mode (the constant-velocity extrapolation
     replaces the least likely mode, see :meth:`with_cv_mode`; on by default, off for ``p2t-no-cv``),
     cv_calibrated (that mode gets ``CV_MODE_PROBABILITY`` rather than the replaced cluster's share; on
-    by default, off for ``p2t-cv-kept``)."""
+    by default, off for ``p2t-cv-kept``), still_jitter (modes of a still agent given to cv-noise samples,
+    see :meth:`with_still_jitter`; 0: none)."""
 
     name = "p2t"
     needs_scene = True
@@ -103,7 +109,8 @@ class P2TForecaster(ClassAwareForecaster):
                  noise_scale: float = 1.0, weights: str | Path | None = None, chunk: int = 64,
                  num_threads: int | None = 1, vi_tol: float | None = VI_TOL, legacy: bool = False,
                  ablation: str = "none", neutral_scene: bool = False, use_classes: bool = True,
-                 reach_weight: float = 0.0, cv_mode: bool = True, cv_calibrated: bool = True):
+                 reach_weight: float = 0.0, cv_mode: bool = True, cv_calibrated: bool = True,
+                 still_jitter: int = STILL_JITTER_MODES):
         if k < 1 or rollouts < k or goals < 1:
             raise ValueError(f"p2t: need k >= 1, rollouts >= k and goals >= 1 (got k={k}, rollouts={rollouts}, goals={goals})")
         if ablation not in ABLATIONS or (legacy and (ablation != "none" or neutral_scene)):
@@ -112,6 +119,7 @@ class P2TForecaster(ClassAwareForecaster):
         self.reach_weight = float(reach_weight)
         self.cv_mode = bool(cv_mode) and k >= 2  # with one mode, CV would be all of the forecast
         self.cv_calibrated = self.cv_mode and bool(cv_calibrated)
+        self.still_jitter = max(0, min(int(still_jitter), k - 2)) if self.cv_mode else 0  # keep >= 1 generator mode
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"p2t: num_threads must be >= 1 or None, got {num_threads}")
         self.k, self.seed, self.rollouts, self.goals = k, seed, rollouts, min(goals, rollouts)
@@ -132,7 +140,8 @@ class P2TForecaster(ClassAwareForecaster):
                        **({} if use_classes else {"use_classes": False}),
                        **({"reach_weight": reach_weight} if reach_weight else {}),
                        **({} if self.cv_mode else {"cv_mode": False}),
-                       **({"cv_calibrated": False} if self.cv_mode and not self.cv_calibrated else {})}
+                       **({"cv_calibrated": False} if self.cv_mode and not self.cv_calibrated else {}),
+                       **({"still_jitter": self.still_jitter} if self.still_jitter != STILL_JITTER_MODES else {})}
 
     def checkpoint_id(self) -> str:
         """Digest of the generator checkpoint (it embeds the goal/reward planner snapshot), the inference
@@ -238,7 +247,12 @@ class P2TForecaster(ClassAwareForecaster):
         traj[ok] = world_px * mpp
         prob[ok] = p.numpy()
         if self.cv_mode:
-            cv_prob = cv_mode_probability(np.linalg.norm(v_world, axis=-1)) if self.cv_calibrated else None
+            speed = np.linalg.norm(v_world, axis=-1)
+            if self.still_jitter:
+                still = np.nan_to_num(speed, nan=0.0) < CV_STILL_SPEED_MPS
+                jitter = self._fallback.predict(hm[still], None).trajectories if still.any() else None
+                traj[ok] = self.with_still_jitter(traj[ok], prob[ok], still, jitter, self.still_jitter)
+            cv_prob = cv_mode_probability(speed) if self.cv_calibrated else None
             traj[ok], prob[ok] = self.with_cv_mode(traj[ok], prob[ok], extrapolate(hm, v_world), cv_prob)
         return Prediction(traj, prob)
 
@@ -263,6 +277,24 @@ class P2TForecaster(ClassAwareForecaster):
             p *= ((1.0 - cv_prob) / np.maximum(p.sum(axis=1), 1e-12))[:, None]
             p[rows, cv] = cv_prob
         return out, p
+
+    @staticmethod
+    def with_still_jitter(traj: np.ndarray, prob: np.ndarray, still: np.ndarray, jitter: np.ndarray | None,
+                          n: int) -> np.ndarray:
+        """``traj`` [N, K, 12, 2] m with the 2nd to (n+1)-th least likely modes of each ``still`` [N]
+        agent replaced by its first n ``jitter`` samples [N_still, K, 12, 2] m (the least likely slot is
+        left to the CV mode); probabilities are untouched.
+
+        Why: SDD boxes of standing agents wobble by tens of centimetres while the generator's modes
+        drift off at walking pace; on validation 6 jitter samples took parked cars from 1.96 to 1.60 px
+        minFDE (cv-noise 1.70) and left TrajNet val at 10.86 px (10.88 without)."""
+        out = traj.copy()
+        if jitter is None or n <= 0:
+            return out
+        rows = np.nonzero(still)[0]
+        slots = np.argsort(prob[rows], axis=1, kind="stable")[:, 1:1 + n]
+        out[rows[:, None], slots] = jitter[:, :n]
+        return out
 
 
 def cv_mode_probability(speed_mps: np.ndarray) -> np.ndarray:
