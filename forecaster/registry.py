@@ -41,8 +41,6 @@ _REGISTRY: dict[str, RegistryEntry] = {
                                     "p2t with every agent forecast as a pedestrian (the ablation of its class input)"),
     "p2t-no-cv": RegistryEntry("forecaster.models:make_p2t_no_cv",
                                "p2t without its constant-velocity mode (the ablation of that mode)"),
-    "p2t-cv-kept": RegistryEntry("forecaster.models:make_p2t_cv_kept",
-                                 "p2t whose CV mode keeps the smallest cluster's probability (the ablation of its calibration)"),
 }
 
 

@@ -1,7 +1,8 @@
-"""The CV mode's calibrated probability (``forecaster.models.p2t.forecaster.CV_MODE_PROBABILITY``): on
-validation only, how often p2t's constant-velocity mode is the closest (minADE) of its K = 20 modes,
-for still (< 0.3 m/s) and moving agents, beside how often the likeliest generator mode is and the
+"""A calibrated probability for p2t's CV mode, tried in session 7 and not adopted (MODEL_CARD.md): on
+validation only, how often the constant-velocity mode is the closest (minADE) of the K = 20 modes, for
+still (< 0.3 m/s) and moving agents, beside how often the likeliest generator mode is and the
 probability k-means gave that mode. Sets: TrajNet val and the validation videos' non-pedestrians.
+The pooled rates (0.54 still, 0.16 moving) were the probabilities tried.
 
     python docs/p2t_classes/cv_mode_calibration.py      # one JSON line per set and speed band, then the pooled rates
 """
@@ -22,7 +23,7 @@ from forecaster.registry import load_forecaster
 
 def main() -> None:
     sets = {"trajnet_val": load_split("val"), "val_videos_nonped": class_samples(class_videos("val"), stride=4)}
-    fc = load_forecaster("p2t-cv-kept", k=20, seed=0)  # the CV mode sits in the least likely slot
+    fc = load_forecaster("p2t", k=20, seed=0, still_jitter=0)  # the CV mode sits in the least likely slot
     pooled: dict[str, list[int]] = {"still": [0, 0], "moving": [0, 0]}
     for name, s in sets.items():
         traj, prob = predict_samples(fc, s)

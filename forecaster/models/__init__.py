@@ -26,12 +26,5 @@ def make_p2t_no_cv(k: int = 20, seed: int = 0, **kwargs):
     return f
 
 
-def make_p2t_cv_kept(k: int = 20, seed: int = 0, **kwargs):
-    """``p2t`` whose CV mode keeps the replaced cluster's probability: the ablation of its calibration."""
-    f = make_p2t(k=k, seed=seed, cv_calibrated=False, **kwargs)
-    f.name = "p2t-cv-kept"
-    return f
-
-
-__all__ = ["ConstantVelocity", "ConstantVelocityNoise", "Oracle", "Static", "make_p2t", "make_p2t_cv_kept",
-           "make_p2t_no_cv", "make_p2t_pedestrian"]
+__all__ = ["ConstantVelocity", "ConstantVelocityNoise", "Oracle", "Static", "make_p2t", "make_p2t_no_cv",
+           "make_p2t_pedestrian"]

@@ -77,9 +77,9 @@ def test_real_scene_beats_constant_velocity(sdd_root):
 
 def test_cv_mode_replaces_the_least_likely_mode_only():
     # a runner at 4.5 m/s: one mode is exactly its constant-velocity extrapolation, in the slot of the
-    # least likely generator mode, with that mode's probability (p2t-cv-kept); every other mode is the generator's
+    # least likely generator mode, with that mode's probability; every other mode is the generator's
     h = straight_history(2, v=(4.5, 0.0))
-    with_cv = load_forecaster("p2t", cv_calibrated=False, **FAST).predict(h, small_scene())
+    with_cv = load_forecaster("p2t", **FAST).predict(h, small_scene())
     without = load_forecaster("p2t", cv_mode=False, **FAST).predict(h, small_scene())
     t = 0.4 * np.arange(1, 13)
     cv = h[:, -1][:, None] + np.array([4.5, 0.0]) * t[:, None]
@@ -93,26 +93,6 @@ def test_cv_mode_replaces_the_least_likely_mode_only():
         assert np.linalg.norm(without.trajectories[i, :, -1] - cv[i, -1], axis=-1).min() > 0.5
 
 
-def test_cv_mode_gets_its_calibrated_probability():
-    # by default the CV mode carries the moving (runner) or still (standing) probability and the
-    # generator's modes share the rest in their old proportions, so a top-3 planner sees the CV line
-    from forecaster.models.p2t.forecaster import CV_MODE_PROBABILITY
-
-    h = np.concatenate([straight_history(1, v=(4.5, 0.0)), straight_history(1, v=(0.0, 0.0))])
-    kept = load_forecaster("p2t-cv-kept", **FAST).predict(h, small_scene())
-    calibrated = load_forecaster("p2t", **FAST).predict(h, small_scene())
-    np.testing.assert_array_equal(calibrated.trajectories, kept.trajectories)
-    np.testing.assert_allclose(calibrated.probabilities.sum(axis=1), 1.0, atol=1e-9)
-    for i, band in enumerate(("moving", "still")):
-        j = int(np.argmin(kept.probabilities[i]))
-        assert calibrated.probabilities[i, j] == CV_MODE_PROBABILITY[band]
-        others = np.arange(20) != j
-        ratio = calibrated.probabilities[i, others] / kept.probabilities[i, others]
-        np.testing.assert_allclose(ratio, ratio[0], rtol=1e-9)
-        assert ratio[0] < 1.0
-    assert np.argsort(-calibrated.probabilities[0])[:3].tolist().count(int(np.argmin(kept.probabilities[0]))) == 1
-
-
 def test_a_still_agent_gets_cv_noise_modes_and_a_walker_does_not():
     # a standing agent: the 2nd..7th least likely modes become cv-noise's first 6 samples (its box wobble);
     # a 1.2 m/s walker keeps every generator mode but the CV one
@@ -123,7 +103,7 @@ def test_a_still_agent_gets_cv_noise_modes_and_a_walker_does_not():
     jitter = load_forecaster("p2t", **FAST).predict(h, small_scene())
     noise = load_forecaster("cv-noise").predict(h[:1], None).trajectories[0]
     np.testing.assert_array_equal(jitter.probabilities, plain.probabilities)
-    order = np.argsort(load_forecaster("p2t-cv-kept", still_jitter=0, **FAST).predict(h, small_scene()).probabilities[0], kind="stable")
+    order = np.argsort(load_forecaster("p2t", still_jitter=0, **FAST).predict(h, small_scene()).probabilities[0], kind="stable")
     replaced = order[1:1 + STILL_JITTER_MODES]
     np.testing.assert_allclose(jitter.trajectories[0, replaced], noise[:STILL_JITTER_MODES], atol=1e-9)
     kept = np.setdiff1d(np.arange(20), replaced)

@@ -9,9 +9,7 @@ the roll-outs. More roll-outs cover the distribution better and cost time linear
 dominates); see forecaster/weights/MODEL_CARD_generator.md.
 Finally the least likely mode is replaced by the agent's constant-velocity extrapolation
 (:meth:`P2TForecaster.with_cv_mode`): the generator learned pedestrians' speeds and undershoots
-fast agents, and the smallest cluster is the cheapest mode to give up. That mode gets the probability
-with which it was the closest mode on validation (``CV_MODE_PROBABILITY``), so a planner that keeps
-only the likeliest modes sees it too. For a still agent the next ``STILL_JITTER_MODES`` least likely
+fast agents, and the smallest cluster is the cheapest mode to give up. For a still agent the next ``STILL_JITTER_MODES`` least likely
 modes become ``cv-noise`` samples (:meth:`P2TForecaster.with_still_jitter`): a parked car or a
 standing pedestrian stays within its box's wobble, where the generator's modes walk off.
 
@@ -50,11 +48,8 @@ DEFAULT_WEIGHTS = WEIGHTS_DIR / "p2t_generator.pt"
 # and a cap on the cell multiplier (4: 6 m cells, +-75 m).
 PEDESTRIAN_SPEED_MPS = 0.99
 MAX_CELL_SCALE = 4.0
-# The CV mode's probability for a still (< CV_STILL_SPEED_MPS) and a moving agent: how often it was the
-# closest (minADE) of the K = 20 modes on validation (TrajNet val and the validation videos'
-# non-pedestrians; docs/p2t_classes/cv_mode_calibration.py). The cluster it replaces held ~0.5 %.
+# An agent slower than this (CV velocity, m/s) is still; its modes get cv-noise samples.
 CV_STILL_SPEED_MPS = 0.3
-CV_MODE_PROBABILITY = {"still": 0.54, "moving": 0.16}
 # Modes of a still agent given to cv-noise samples, chosen on validation among 0 / 3 / 6 / 10: TrajNet
 # val minFDE 10.88 / 10.87 / 10.86 / 10.88 px, gates_8 parked cars 1.96 / 1.76 / 1.60 / 1.49 px (MODEL_CARD.md).
 STILL_JITTER_MODES = 6
@@ -98,8 +93,7 @@ class P2TForecaster(ClassAwareForecaster):
     reach_weight (goals re-weighted by the learned reward's reachability, ``FastPlanner.features``; 0, off,
     by default: it did not help on val, see MODEL_CARD.md), cv_mode (the constant-velocity extrapolation
     replaces the least likely mode, see :meth:`with_cv_mode`; on by default, off for ``p2t-no-cv``),
-    cv_calibrated (that mode gets ``CV_MODE_PROBABILITY`` rather than the replaced cluster's share; on
-    by default, off for ``p2t-cv-kept``), still_jitter (modes of a still agent given to cv-noise samples,
+    still_jitter (modes of a still agent given to cv-noise samples,
     see :meth:`with_still_jitter`; 0: none)."""
 
     name = "p2t"
@@ -109,8 +103,7 @@ class P2TForecaster(ClassAwareForecaster):
                  noise_scale: float = 1.0, weights: str | Path | None = None, chunk: int = 64,
                  num_threads: int | None = 1, vi_tol: float | None = VI_TOL, legacy: bool = False,
                  ablation: str = "none", neutral_scene: bool = False, use_classes: bool = True,
-                 reach_weight: float = 0.0, cv_mode: bool = True, cv_calibrated: bool = True,
-                 still_jitter: int = STILL_JITTER_MODES):
+                 reach_weight: float = 0.0, cv_mode: bool = True, still_jitter: int = STILL_JITTER_MODES):
         if k < 1 or rollouts < k or goals < 1:
             raise ValueError(f"p2t: need k >= 1, rollouts >= k and goals >= 1 (got k={k}, rollouts={rollouts}, goals={goals})")
         if ablation not in ABLATIONS or (legacy and (ablation != "none" or neutral_scene)):
@@ -118,7 +111,6 @@ class P2TForecaster(ClassAwareForecaster):
         self.ablation, self.neutral_scene, self.use_classes = ablation, neutral_scene, use_classes
         self.reach_weight = float(reach_weight)
         self.cv_mode = bool(cv_mode) and k >= 2  # with one mode, CV would be all of the forecast
-        self.cv_calibrated = self.cv_mode and bool(cv_calibrated)
         self.still_jitter = max(0, min(int(still_jitter), k - 2)) if self.cv_mode else 0  # keep >= 1 generator mode
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"p2t: num_threads must be >= 1 or None, got {num_threads}")
@@ -140,7 +132,6 @@ class P2TForecaster(ClassAwareForecaster):
                        **({} if use_classes else {"use_classes": False}),
                        **({"reach_weight": reach_weight} if reach_weight else {}),
                        **({} if self.cv_mode else {"cv_mode": False}),
-                       **({"cv_calibrated": False} if self.cv_mode and not self.cv_calibrated else {}),
                        **({"still_jitter": self.still_jitter} if self.still_jitter != STILL_JITTER_MODES else {})}
 
     def checkpoint_id(self) -> str:
@@ -252,31 +243,23 @@ class P2TForecaster(ClassAwareForecaster):
                 still = np.nan_to_num(speed, nan=0.0) < CV_STILL_SPEED_MPS
                 jitter = self._fallback.predict(hm[still], None).trajectories if still.any() else None
                 traj[ok] = self.with_still_jitter(traj[ok], prob[ok], still, jitter, self.still_jitter)
-            cv_prob = cv_mode_probability(speed) if self.cv_calibrated else None
-            traj[ok], prob[ok] = self.with_cv_mode(traj[ok], prob[ok], extrapolate(hm, v_world), cv_prob)
+            traj[ok] = self.with_cv_mode(traj[ok], prob[ok], extrapolate(hm, v_world))
         return Prediction(traj, prob)
 
     @staticmethod
-    def with_cv_mode(traj: np.ndarray, prob: np.ndarray, cv_traj: np.ndarray,
-                     cv_prob: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(trajectories, probabilities): ``traj`` [N, K, 12, 2] m with each agent's least likely mode
-        replaced by its constant-velocity extrapolation ``cv_traj`` [N, 12, 2] m. That mode gets
-        ``cv_prob`` [N] and the other modes share the rest in their old proportions (None: every
-        probability kept).
+    def with_cv_mode(traj: np.ndarray, prob: np.ndarray, cv_traj: np.ndarray) -> np.ndarray:
+        """``traj`` [N, K, 12, 2] m with each agent's least likely mode replaced by its constant-velocity
+        extrapolation ``cv_traj`` [N, 12, 2] m (that mode's probability kept: giving it the probability
+        with which it was the closest mode on validation made the MPC less careful, MODEL_CARD.md).
 
         Why: the generator learned pedestrians' speeds, so its roll-outs pull a fast agent's speed
         towards a walker's (in the loop, a 4.5 m/s runner's 3 most likely modes fell 1.3-1.6 m short
         after 1.2 s), while k-means' smallest cluster holds a few stray roll-outs. "It keeps going" is
         the hypothesis the model misses. On TrajNet val it lowered minFDE 11.42 -> 10.88 px
         (MODEL_CARD.md, "The constant-velocity mode")."""
-        rows, cv = np.arange(len(traj)), np.argmin(prob, axis=1)
-        out, p = traj.copy(), prob.copy()
-        out[rows, cv] = cv_traj
-        if cv_prob is not None:
-            p[rows, cv] = 0.0
-            p *= ((1.0 - cv_prob) / np.maximum(p.sum(axis=1), 1e-12))[:, None]
-            p[rows, cv] = cv_prob
-        return out, p
+        out = traj.copy()
+        out[np.arange(len(out)), np.argmin(prob, axis=1)] = cv_traj
+        return out
 
     @staticmethod
     def with_still_jitter(traj: np.ndarray, prob: np.ndarray, still: np.ndarray, jitter: np.ndarray | None,
@@ -295,14 +278,6 @@ class P2TForecaster(ClassAwareForecaster):
         slots = np.argsort(prob[rows], axis=1, kind="stable")[:, 1:1 + n]
         out[rows[:, None], slots] = jitter[:, :n]
         return out
-
-
-def cv_mode_probability(speed_mps: np.ndarray) -> np.ndarray:
-    """The CV mode's calibrated probability [N] for agents observed at ``speed_mps`` [N]: still agents
-    mostly stay put (the generator's modes wander), moving ones keep their velocity about as often as
-    the likeliest generator mode comes closest (MODEL_CARD.md, "The constant-velocity mode")."""
-    still = np.nan_to_num(speed_mps, nan=0.0) < CV_STILL_SPEED_MPS
-    return np.where(still, CV_MODE_PROBABILITY["still"], CV_MODE_PROBABILITY["moving"])
 
 
 @contextmanager
