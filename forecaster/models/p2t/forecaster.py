@@ -9,9 +9,10 @@ the roll-outs. More roll-outs cover the distribution better and cost time linear
 dominates); see forecaster/weights/MODEL_CARD_generator.md.
 Finally the least likely mode is replaced by the agent's constant-velocity extrapolation
 (:meth:`P2TForecaster.with_cv_mode`): the generator learned pedestrians' speeds and undershoots
-fast agents, and the smallest cluster is the cheapest mode to give up. For a still agent the next ``STILL_JITTER_MODES`` least likely
-modes become ``cv-noise`` samples (:meth:`P2TForecaster.with_still_jitter`): a parked car or a
-standing pedestrian stays within its box's wobble, where the generator's modes walk off.
+fast agents, and the smallest cluster is the cheapest mode to give up. For a still agent the next
+``STILL_JITTER_MODES`` least likely modes become ``cv-noise`` samples
+(:meth:`P2TForecaster.with_still_jitter`): a parked car or a standing pedestrian stays within its
+box's wobble, where the generator's modes walk off.
 
 Works on any scene: crops are cut from the :class:`~forecaster.api.SceneContext` (image,
 walkable, semantic, meters_per_pixel). Without a scene (``None``, e.g. the synthetic plaza) the
@@ -93,8 +94,8 @@ class P2TForecaster(ClassAwareForecaster):
     reach_weight (goals re-weighted by the learned reward's reachability, ``FastPlanner.features``; 0, off,
     by default: it did not help on val, see MODEL_CARD.md), cv_mode (the constant-velocity extrapolation
     replaces the least likely mode, see :meth:`with_cv_mode`; on by default, off for ``p2t-no-cv``),
-    still_jitter (modes of a still agent given to cv-noise samples,
-    see :meth:`with_still_jitter`; 0: none)."""
+    still_jitter (modes of a still agent given to cv-noise samples, see :meth:`with_still_jitter`; 0:
+    none; only with the CV mode, and at most k - 2)."""
 
     name = "p2t"
     needs_scene = True
@@ -132,7 +133,7 @@ class P2TForecaster(ClassAwareForecaster):
                        **({} if use_classes else {"use_classes": False}),
                        **({"reach_weight": reach_weight} if reach_weight else {}),
                        **({} if self.cv_mode else {"cv_mode": False}),
-                       **({"still_jitter": self.still_jitter} if self.still_jitter != STILL_JITTER_MODES else {})}
+                       **({"still_jitter": self.still_jitter} if self.cv_mode and self.still_jitter != STILL_JITTER_MODES else {})}
 
     def checkpoint_id(self) -> str:
         """Digest of the generator checkpoint (it embeds the goal/reward planner snapshot), the inference
