@@ -185,14 +185,7 @@ class MPCController(PathTracking):
         static = self.obstacles.nearest_to(np.vstack([robot[None, :2], plan_xy]), o.static_slots, radius_m=3.0)
         static_all = np.full((o.static_slots, 2), PARK_OFFSET_M) + origin
         static_all[: len(static)] = static
-        x_init = np.concatenate([[0.0, 0.0], robot[2:5]])
-        rows = (slots.positions, slots.clearance_m, slots.weight)
-        if o.agent_rows < o.agent_slots:
-            rows = nearest_per_stage(slots, plan_xy[1:], o.agent_rows)
-        p = prob.pack_params(
-            x_init, carrot, heading, rows[0] - origin, rows[1], rows[2], static_all - origin,
-            self.limits.radius_m + o.static_margin_m, self._weights,
-        )  # fmt: skip
+        p = self._params(robot, origin, carrot, heading, slots, plan_xy, static_all)
         w0 = self._to_local(guess, origin)
 
         results = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
@@ -228,6 +221,20 @@ class MPCController(PathTracking):
         return self._brake(robot, observation.time_s)
 
     # ---------------------------------------------------------------- helpers
+    def _params(self, robot: np.ndarray, origin: np.ndarray, carrot: np.ndarray, heading: np.ndarray,
+                slots: AgentSlots, plan_xy: np.ndarray, static_all: np.ndarray) -> np.ndarray:
+        """The NLP's parameter vector (solve frame: ``origin`` at 0); with ``stage_rows`` the agent rows
+        are filled per stage from the slots nearest the warm-start plan ``plan_xy`` [N+1, 2] (world)."""
+        o = self.options
+        rows = (slots.positions, slots.clearance_m, slots.weight)
+        if o.agent_rows < o.agent_slots:
+            rows = nearest_per_stage(slots, plan_xy[1:], o.agent_rows)
+        x_init = np.concatenate([[0.0, 0.0], robot[2:5]])
+        return self.problem.pack_params(
+            x_init, carrot, heading, rows[0] - origin, rows[1], rows[2], static_all - origin,
+            self.limits.radius_m + o.static_margin_m, self._weights,
+        )  # fmt: skip
+
     def _guess(self, robot: np.ndarray, time_s: float, carrot_s: np.ndarray) -> np.ndarray:
         """World-frame initial guess: the previous solution shifted in time, else the carrots (cold)."""
         prob, n, o = self.problem, self.options.horizon_steps, self.options
