@@ -276,4 +276,5 @@ def test_bench_times_the_stage_rows_beside_a_row_per_slot():
     got = [(r["solver"], r["stage_rows"]) for r in out["configs"]]
     assert got == [("fatrop", 0), ("fatrop", 2), ("sampling", 0)]  # 6 rows >= 6 slots, sampling has no rows
     assert all(r["solves"] == 3 and r["p95_ms"] > 0 for r in out["configs"])
-    assert "   2 " in format_bench(out).splitlines()[2]
+    table = [line.split() for line in format_bench(out).splitlines()]
+    assert table[0][3] == "rows" and [row[3] for row in table[1:]] == ["-", "2", "-"]
