@@ -51,8 +51,9 @@ PEDESTRIAN_SPEED_MPS = 0.99
 MAX_CELL_SCALE = 4.0
 # An agent slower than this (CV velocity, m/s) is still; its modes get cv-noise samples.
 CV_STILL_SPEED_MPS = 0.3
-# Modes of a still agent given to cv-noise samples, chosen on validation among 0 / 3 / 6 / 10: TrajNet
-# val minFDE 10.88 / 10.87 / 10.86 / 10.88 px, gates_8 parked cars 1.96 / 1.76 / 1.60 / 1.49 px (MODEL_CARD.md).
+# Modes of a still agent given to cv-noise samples, among 0 / 3 / 6 / 10 on validation: TrajNet val minFDE
+# 10.88 / 10.85 / 10.87 / 10.89 px, gates_8 parked cars 1.96 / 1.76 / 1.60 / 1.49 px (cv-noise 1.70); 6 is the
+# fewest that beat cv-noise on every validation class (docs/p2t_classes/still_jitter_val.py, MODEL_CARD.md).
 STILL_JITTER_MODES = 6
 VI_TOL = 1e-3  # per-row early stop of soft value iteration (max |V_t - V_t-1|); see mdp.soft_value_iteration
 
@@ -271,7 +272,7 @@ class P2TForecaster(ClassAwareForecaster):
 
         Why: SDD boxes of standing agents wobble by tens of centimetres while the generator's modes
         drift off at walking pace; on validation 6 jitter samples took parked cars from 1.96 to 1.60 px
-        minFDE (cv-noise 1.70) and left TrajNet val at 10.86 px (10.88 without)."""
+        minFDE (cv-noise 1.70) and left TrajNet val at 10.87 px (10.88 without)."""
         out = traj.copy()
         if jitter is None or n <= 0:
             return out
