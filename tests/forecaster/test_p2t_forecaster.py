@@ -103,7 +103,7 @@ def test_a_still_agent_gets_cv_noise_modes_and_a_walker_does_not():
     jitter = load_forecaster("p2t", **FAST).predict(h, small_scene())
     noise = load_forecaster("cv-noise").predict(h[:1], None).trajectories[0]
     np.testing.assert_array_equal(jitter.probabilities, plain.probabilities)
-    order = np.argsort(load_forecaster("p2t", still_jitter=0, **FAST).predict(h, small_scene()).probabilities[0], kind="stable")
+    order = np.argsort(plain.probabilities[0], kind="stable")
     replaced = order[1:1 + STILL_JITTER_MODES]
     np.testing.assert_allclose(jitter.trajectories[0, replaced], noise[:STILL_JITTER_MODES], atol=1e-9)
     kept = np.setdiff1d(np.arange(20), replaced)
@@ -112,3 +112,5 @@ def test_a_still_agent_gets_cv_noise_modes_and_a_walker_does_not():
     # the jitter modes stay near the standing point, the generator's modes they replace wander farther
     start = h[0, -1]
     assert np.abs(jitter.trajectories[0, replaced] - start).max() < np.abs(plain.trajectories[0, replaced] - start).max()
+    with pytest.raises(ValueError, match="still_jitter"):
+        load_forecaster("p2t", still_jitter=-1, **FAST)

@@ -113,7 +113,9 @@ class P2TForecaster(ClassAwareForecaster):
         self.ablation, self.neutral_scene, self.use_classes = ablation, neutral_scene, use_classes
         self.reach_weight = float(reach_weight)
         self.cv_mode = bool(cv_mode) and k >= 2  # with one mode, CV would be all of the forecast
-        self.still_jitter = max(0, min(int(still_jitter), k - 2)) if self.cv_mode else 0  # keep >= 1 generator mode
+        if isinstance(still_jitter, bool) or not isinstance(still_jitter, int) or still_jitter < 0:
+            raise ValueError(f"p2t: still_jitter must be an int >= 0 (modes given to cv-noise samples), got {still_jitter!r}")
+        self.still_jitter = min(still_jitter, k - 2) if self.cv_mode else 0  # keep >= 1 generator mode
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"p2t: num_threads must be >= 1 or None, got {num_threads}")
         self.k, self.seed, self.rollouts, self.goals = k, seed, rollouts, min(goals, rollouts)
@@ -240,9 +242,8 @@ class P2TForecaster(ClassAwareForecaster):
         traj[ok] = world_px * mpp
         prob[ok] = p.numpy()
         if self.cv_mode:
-            speed = np.linalg.norm(v_world, axis=-1)
             if self.still_jitter:
-                still = np.nan_to_num(speed, nan=0.0) < CV_STILL_SPEED_MPS
+                still = is_still(v_world)
                 jitter = self._fallback.predict(hm[still], None).trajectories if still.any() else None
                 traj[ok] = self.with_still_jitter(traj[ok], prob[ok], still, jitter, self.still_jitter)
             traj[ok] = self.with_cv_mode(traj[ok], prob[ok], extrapolate(hm, v_world))
@@ -280,6 +281,11 @@ class P2TForecaster(ClassAwareForecaster):
         slots = np.argsort(prob[rows], axis=1, kind="stable")[:, 1:1 + n]
         out[rows[:, None], slots] = jitter[:, :n]
         return out
+
+
+def is_still(velocity_mps: np.ndarray) -> np.ndarray:
+    """bool [N]: agents whose CV velocity [N, 2] m/s is below ``CV_STILL_SPEED_MPS`` (no velocity: still)."""
+    return np.linalg.norm(np.nan_to_num(velocity_mps), axis=-1) < CV_STILL_SPEED_MPS
 
 
 @contextmanager
