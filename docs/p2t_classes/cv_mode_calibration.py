@@ -17,7 +17,7 @@ from forecaster.data import load_split
 from forecaster.evaluate import predict_samples
 from forecaster.models.baselines import fit_velocity
 from forecaster.models.p2t.class_data import class_samples, class_videos
-from forecaster.models.p2t.forecaster import CV_STILL_SPEED_MPS
+from forecaster.models.p2t.forecaster import is_still
 from forecaster.registry import load_forecaster
 
 
@@ -29,7 +29,7 @@ def main() -> None:
         traj, prob = predict_samples(fc, s)
         err = np.linalg.norm(traj * s.meters_per_pixel[:, None, None, None] - s.future_m[:, None], axis=-1)
         best, cv, top = err.mean(-1).argmin(1), prob.argmin(1), prob.argmax(1)
-        still = np.linalg.norm(np.nan_to_num(fit_velocity(s.history_m, 4)), axis=-1) < CV_STILL_SPEED_MPS
+        still = is_still(fit_velocity(s.history_m, 4))
         for band, m in (("still", still), ("moving", ~still)):
             pooled[band][0] += int((best[m] == cv[m]).sum())
             pooled[band][1] += int(m.sum())

@@ -16,7 +16,7 @@ from forecaster.data import load_split
 from forecaster.evaluate import predict_samples
 from forecaster.models.baselines import fit_velocity
 from forecaster.models.p2t.class_data import class_samples, class_videos
-from forecaster.models.p2t.forecaster import CV_STILL_SPEED_MPS
+from forecaster.models.p2t.forecaster import P2TForecaster, is_still
 from forecaster.registry import load_forecaster
 
 
@@ -36,14 +36,10 @@ def main() -> None:
         tp, pp = predict_samples(p2t, s)
         tc, _ = predict_samples(cvn, s)
         fut = s.future_m / s.meters_per_pixel[:, None, None]
-        still = np.linalg.norm(np.nan_to_num(fit_velocity(s.history_m, 4)), axis=-1) < CV_STILL_SPEED_MPS
-        order = np.argsort(pp, axis=1, kind="stable")  # order[:, 0] holds the CV mode
+        still = is_still(fit_velocity(s.history_m, 4))
         row = {"set": name, "windows": len(s), "still": int(still.sum())}
-        for n in (0, 3, 6, 10):
-            t = tp.copy()
-            rows = np.nonzero(still)[0]
-            t[rows[:, None], order[rows, 1:1 + n]] = tc[rows, :n]
-            row[f"n={n}"] = ade_fde_px(t, fut)
+        for n in (0, 3, 6, 10):  # the forecaster's own replacement, on its no-jitter output
+            row[f"n={n}"] = ade_fde_px(P2TForecaster.with_still_jitter(tp, pp, still, tc[still], n), fut)
         row["cv-noise"] = ade_fde_px(tc, fut)
         print(json.dumps(row), flush=True)
 
