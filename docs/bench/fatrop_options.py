@@ -4,25 +4,42 @@ Iteration counts do not depend on machine load; the times do (compare within one
 
     python docs/bench/fatrop_options.py
 """
-import json, sys, numpy as np
+
+from __future__ import annotations
+
+import json
+
+import testbed.control.mpc_problem as mpc_problem
 from testbed.bench.mpc import _bench_solver
-import testbed.control.mpc_problem as mp
-orig = mp._solver_options
-def patched(extra):
-    def f(name, shape, eq):
-        o = orig(name, shape, eq)
-        if name == "fatrop": o["fatrop"].update(extra)
-        return o
-    return f
-cfgs = [("10x3", 10, 3, {}, {}), ("20x3", 20, 3, {}, {}), ("20x3 rows30", 20, 3, {"stage_rows": 30}, {}),
-        ("20x3 tol1e-3", 20, 3, {"tol": 1e-3}, {}),
-        ("20x3 rows30 tol1e-3", 20, 3, {"stage_rows": 30, "tol": 1e-3}, {}),
-        ("20x3 acc1e-3/2", 20, 3, {"tol": 1.0001e-4}, {"tol_acceptable": 1e-3, "acceptable_iter": 2}),
-        ("20x3 rows30 acc1e-3/2", 20, 3, {"stage_rows": 30, "tol": 1.0002e-4}, {"tol_acceptable": 1e-3, "acceptable_iter": 2}),
-        ("20x3 mu1e-1", 20, 3, {"tol": 1.0003e-4}, {"mu_init": 1e-1}),
-        ]
-for name, a, m, opts, extra in cfgs:
-    mp._solver_options = patched(extra)
-    mp.get_problem.cache_clear()
-    r = _bench_solver(a, m, "fatrop", 30, 0, opts)
-    print(json.dumps({"cfg": name, **{k: round(v, 2) for k, v in r.items() if isinstance(v, float)}}), flush=True)
+
+# (label, agents, modes, MPCOptions overrides, extra FATROP options)
+SETTINGS = [
+    ("10x3", 10, 3, {}, {}),
+    ("20x3", 20, 3, {}, {}),
+    ("20x3 rows30", 20, 3, {"stage_rows": 30}, {}),
+    ("20x3 tol1e-3", 20, 3, {"tol": 1e-3}, {}),
+    ("20x3 rows30 tol1e-3", 20, 3, {"stage_rows": 30, "tol": 1e-3}, {}),
+    ("20x3 acc1e-3/2", 20, 3, {}, {"tol_acceptable": 1e-3, "acceptable_iter": 2}),
+    ("20x3 rows30 acc1e-3/2", 20, 3, {"stage_rows": 30}, {"tol_acceptable": 1e-3, "acceptable_iter": 2}),
+    ("20x3 mu1e-1", 20, 3, {}, {"mu_init": 1e-1}),
+]
+
+
+def main() -> None:
+    default_options = mpc_problem._solver_options
+    for label, agents, modes, options, fatrop in SETTINGS:
+        def with_fatrop(name, shape, equality, fatrop=fatrop):
+            opts = default_options(name, shape, equality)
+            if name == "fatrop":
+                opts["fatrop"].update(fatrop)
+            return opts
+
+        mpc_problem._solver_options = with_fatrop
+        mpc_problem.get_problem.cache_clear()  # rebuild the NLP with these solver options
+        row = _bench_solver(agents, modes, "fatrop", 30, 0, options)
+        print(json.dumps({"setting": label, **{k: round(v, 2) for k, v in row.items() if isinstance(v, float)}}), flush=True)
+    mpc_problem._solver_options = default_options
+
+
+if __name__ == "__main__":
+    main()
