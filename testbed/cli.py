@@ -33,6 +33,7 @@ class RunOptions:
         engine: local or ray; address: a Ray cluster (auto or HOST:PORT).
         timeout_s: wall-clock limit of one episode.
         reference: the forecaster every other one is compared with, episode by episode (testbed/runs/paired.py).
+        shadow: a forecaster scored beside each one on its identical forecast requests (EpisodeConfig.shadow_forecaster).
         retry_failed: rerun the episodes recorded as failed; force: run even if another live run holds the folder.
     """
 
@@ -56,6 +57,7 @@ class RunOptions:
     address: str | None = None
     timeout_s: float | None = None
     reference: str = "cv"
+    shadow: str | None = None
     retry_failed: bool = False
     force: bool = False
 
@@ -113,7 +115,8 @@ def _loop_config(o: RunOptions):
         raise ValueError("--latency fixed needs --latency-s SECONDS (the forecast's delay)")
     if o.latency != "fixed" and o.latency_s is not None:
         raise ValueError(f"--latency-s only applies to --latency fixed (got --latency {o.latency})")
-    return EpisodeConfig(latency=o.latency, fixed_latency_s=o.latency_s or 0.0, timeout_s=o.timeout_s)
+    return EpisodeConfig(latency=o.latency, fixed_latency_s=o.latency_s or 0.0, timeout_s=o.timeout_s,
+                         shadow_forecaster=o.shadow)
 
 
 def _load_counting_skips(load, path, said: set[str], **options) -> tuple[list, list[str]]:
@@ -167,7 +170,7 @@ def _options(args: argparse.Namespace, **extra) -> RunOptions:
                       data=args.data, episodes=args.episodes, scenes=tuple(args.scene) if args.scene else None,
                       video=args.video, html=not args.no_html, videos=args.videos, video_codec=args.video_codec,
                       latency=args.latency, latency_s=args.latency_s, progress=not args.no_progress, engine=args.engine,
-                      address=args.address, timeout_s=args.timeout_s, reference=args.reference,
+                      address=args.address, timeout_s=args.timeout_s, reference=args.reference, shadow=args.shadow,
                       retry_failed=args.retry_failed, force=args.force, **extra)
 
 
@@ -265,6 +268,9 @@ def _run_args(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--latency", choices=("none", "measured", "fixed"), default="none",
                     help="forecaster latency in the loop: none, measured (its compute time) or fixed (--latency-s)")
     sp.add_argument("--latency-s", type=flag_float(0.0), default=None, help="the forecast delay of --latency fixed, seconds")
+    sp.add_argument("--shadow", default=None, metavar="NAME",
+                    help="also score forecaster NAME on every forecast's very agents and histories (paired in-episode "
+                         "accuracy on the same robot path; the controller never sees it)")
     sp.add_argument("--retry-failed", action="store_true", help="rerun the episodes recorded as failed")
     sp.add_argument("--force", action="store_true", help="run even if another live run holds the run folder's lock")
     sp.add_argument("--video", action="store_true", help="same as the default: index.html with videos")

@@ -49,6 +49,10 @@ class EpisodeConfig:
         timeout_s: wall-clock budget of one episode; past it the episode is recorded as failed
             (checked every step, so a single call that hangs is not interrupted).
         recorder: what the record keeps besides the robot (nearby agents' radius, forecast modes, plans).
+        shadow_forecaster: a forecaster (name or ``package.module:Class``) that predicts the very agents of
+            every forecast from the same histories, scored beside it but never seen by the controller: a
+            paired in-episode accuracy comparison on one robot path (None: none). It does not change the
+            episode, so it is not part of ``digest_fields``.
     """
 
     forecast_radius_m: float = 20.0
@@ -57,6 +61,7 @@ class EpisodeConfig:
     fixed_latency_s: float = 0.0
     timeout_s: float | None = None
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
+    shadow_forecaster: str | None = None
 
     def __post_init__(self) -> None:
         if self.latency not in LATENCY_MODES:
@@ -83,12 +88,15 @@ class Episode:
     """One episode, stepped by its caller. ``controller`` None: the caller passes every command."""
 
     def __init__(self, scenario: Scenario, forecaster: Forecaster | None, controller: Controller | None,
-                 data: str | Path | None = None, config: EpisodeConfig = EpisodeConfig(), world: World | None = None) -> None:
+                 data: str | Path | None = None, config: EpisodeConfig = EpisodeConfig(), world: World | None = None,
+                 shadow: Forecaster | None = None) -> None:
+        """``shadow``: the loaded ``config.shadow_forecaster`` (scored beside ``forecaster``, see EpisodeConfig)."""
         self.scenario, self.forecaster, self.controller, self.config = scenario, forecaster, controller, config
+        self.shadow = shadow
         self.world = world if world is not None else make_world(scenario, data, recorder=config.recorder)
         self.schedule = ForecastSchedule(scenario.dt_s, config.latency, config.fixed_latency_s)
         self.context = self.world.scene.context() if forecaster is not None else None
-        self._to_score: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self._to_score: list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]] = []
         self._horizon_steps = int(round(HORIZON_STEPS * FORECAST_DT_S / scenario.dt_s))
         self.terminated = self.stopped = False
         self.forecast_seen = Forecast.empty()
@@ -122,7 +130,7 @@ class Episode:
         now = world.time_s
         if self.forecaster is not None and self.schedule.due(world.step_index):
             issued = forecast_agents(world, self.forecaster, self.context, self.config.forecast_radius_m,
-                                     self.config.max_forecast_agents)
+                                     self.config.max_forecast_agents, self.shadow)
             ready = self.schedule.submit(now, issued)
             if issued is None:
                 rec.forecaster_ms.append(0.0)
@@ -130,7 +138,7 @@ class Episode:
                 avail = world.step_index + int(math.ceil((ready - now) / world.dt_s - 1e-9))
                 rec.record_forecast(world.step_index, avail, issued.ids, issued.trajectories, issued.probabilities,
                                     issued.wall_ms)
-                self._to_score.append((world.step_index, issued.ids, issued.trajectories))
+                self._to_score.append((world.step_index, issued.ids, issued.trajectories, issued.shadow_trajectories))
         self._obs = world.control_observation()
         self.forecast_seen = self.schedule.seen(now, self._obs.agent_ids)
         self._prepared_at = world.step_index
@@ -151,15 +159,17 @@ class Episode:
     def _score_due_forecasts(self) -> None:
         """Score forecasts whose horizon has just been simulated against what the agents actually did
         (in replay that is the log; in reactive mode it includes their reactions to the robot). Agents
-        not present over the whole horizon are skipped; forecasts cut off by the episode end are not scored."""
+        not present over the whole horizon are skipped; forecasts cut off by the episode end are not scored.
+        A shadow forecast is scored on exactly the same rows."""
         world = self.world
         while self._to_score and world.step_index - self._to_score[0][0] >= self._horizon_steps:
-            _, ids, traj = self._to_score.pop(0)
+            _, ids, traj, shadow = self._to_score.pop(0)
             actual = world.histories(ids, steps=HORIZON_STEPS, dt_s=FORECAST_DT_S)
             complete = np.isfinite(actual).all(axis=(1, 2))
             if complete.any():
                 e = per_sample_errors(traj[complete], actual[complete])
-                world.recorder.record_forecast_errors(e.min_ade, e.min_fde)
+                es = None if shadow is None else per_sample_errors(shadow[complete], actual[complete])
+                world.recorder.record_forecast_errors(e.min_ade, e.min_fde, es)
 
     def record(self, key: str = "", meta: dict | None = None) -> EpisodeRecord:
         """The finished episode as an EpisodeRecord (status ok)."""
@@ -172,6 +182,7 @@ class Episode:
             fallback_steps=stats.fallback_steps if stats else 0, solver_failures=stats.solver_failures if stats else 0,
             infeasible_steps=stats.infeasible_steps if stats else 0, forecaster_ms=rec.forecaster_ms,
             forecast_min_ade_m=rec.forecast_min_ade_m, forecast_min_fde_m=rec.forecast_min_fde_m,
+            shadow_min_ade_m=rec.shadow_min_ade_m, shadow_min_fde_m=rec.shadow_min_fde_m,
             terminated=self.terminated, truncated=not self.terminated, arrays=rec.arrays())
 
 
@@ -184,13 +195,13 @@ def record_base(scenario: Scenario, key: str, meta: dict | None) -> dict:
 
 def run_episode(scenario: Scenario, forecaster: Forecaster | None, controller: Controller, key: str = "",
                 data: str | Path | None = None, config: EpisodeConfig = EpisodeConfig(),
-                meta: dict | None = None, world: World | None = None) -> EpisodeRecord:
+                meta: dict | None = None, world: World | None = None, shadow: Forecaster | None = None) -> EpisodeRecord:
     """Run one episode to its end; any failure (forecaster, controller, world) returns a ``failed`` record with its reason."""
     meta = dict(meta or {})
     meta.setdefault("uses_logged_future", isinstance(forecaster, LoggedFutureForecaster))
     base = record_base(scenario, key, meta)
     try:
-        episode = Episode(scenario, forecaster, controller, data, config, world)
+        episode = Episode(scenario, forecaster, controller, data, config, world, shadow)
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
         return EpisodeRecord(status="failed", reason=f"world: {type(exc).__name__}: {exc}", **base)
     try:

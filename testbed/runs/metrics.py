@@ -246,6 +246,27 @@ def episode_min_fde_m(rec: EpisodeRecord) -> float:
     return float(np.mean(rec.forecast_min_fde_m)) if rec.forecast_min_fde_m else float("nan")
 
 
+@metric("shadow_min_ade_m", "shadow minADE m", higher_is_better=False)
+def shadow_min_ade_m(rec: EpisodeRecord) -> float:
+    """The shadow forecaster's in-episode minADE on the very forecasts this episode scored (NaN without one)."""
+    return float(np.mean(rec.shadow_min_ade_m)) if rec.shadow_min_ade_m else float("nan")
+
+
+@metric("shadow_min_fde_m", "shadow minFDE m", higher_is_better=False)
+def shadow_min_fde_m(rec: EpisodeRecord) -> float:
+    return float(np.mean(rec.shadow_min_fde_m)) if rec.shadow_min_fde_m else float("nan")
+
+
+@metric("min_ade_vs_shadow_m", "minADE − shadow m", "{:+.3f}", higher_is_better=False)
+def min_ade_vs_shadow_m(rec: EpisodeRecord) -> float:
+    """Paired in-episode accuracy: mean over the same forecast rows of (minADE − the shadow's); negative: more
+    accurate than the shadow on the agents this robot met. Free of the confound of the unpaired episode
+    minADE, where each forecaster's robot drives elsewhere and meets other agents."""
+    if not rec.shadow_min_ade_m:
+        return float("nan")
+    return float(np.mean(np.asarray(rec.forecast_min_ade_m) - np.asarray(rec.shadow_min_ade_m)))
+
+
 def episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
     """Every registered metric of one (successfully run) episode."""
     return {name: m.fn(rec) for name, m in METRICS.items()}

@@ -44,7 +44,8 @@ class EpisodeRecord:
         controller_ms: [T] wall time of each ``act`` call.
         fallback_steps, solver_failures, infeasible_steps: the controller's failure counts (ReportsStats).
         forecaster_ms: wall time of each forecast; forecast_min_ade_m / forecast_min_fde_m: per forecast-agent
-            pair with a complete simulated future (K modes, minimised independently).
+            pair with a complete simulated future (K modes, minimised independently); shadow_min_ade_m /
+            shadow_min_fde_m: the shadow forecaster's on the same pairs, in the same order (empty without one).
         terminated: reached the goal; truncated: hit the time limit.
         arrays_file: the NPZ sidecar, relative to the run folder (None: not written).
         arrays: the sidecar's arrays in memory (not in the JSON line; see ``load_arrays``).
@@ -75,6 +76,8 @@ class EpisodeRecord:
     forecaster_ms: list[float] = field(default_factory=list)
     forecast_min_ade_m: list[float] = field(default_factory=list)
     forecast_min_fde_m: list[float] = field(default_factory=list)
+    shadow_min_ade_m: list[float] = field(default_factory=list)
+    shadow_min_fde_m: list[float] = field(default_factory=list)
     terminated: bool = False
     truncated: bool = False
     arrays_file: str | None = None
@@ -108,7 +111,8 @@ class EpisodeRecord:
 
 RECORD_STATUSES = ("ok", "failed")
 _LIST_FIELDS = ("times_s", "robot", "commands", "requested", "clipped", "min_dist_agents_m", "min_dist_obstacles_m",
-                "contacts", "controller_ms", "forecaster_ms", "forecast_min_ade_m", "forecast_min_fde_m")
+                "contacts", "controller_ms", "forecaster_ms", "forecast_min_ade_m", "forecast_min_fde_m",
+                "shadow_min_ade_m", "shadow_min_fde_m")
 
 
 def _check_line(d: Any) -> None:

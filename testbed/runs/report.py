@@ -61,6 +61,7 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
             "failure_examples": sorted({r.reason for r in recs if not r.ok})[:5],
             "trajnet_test": tj.scores.get(fc), "trajnet_test_error": tj.errors.get(fc),
             "metrics": {k: vars(v) for k, v in agg.items()},
+            "shadow": next((r.meta["shadow_forecaster"] for r in recs if r.meta.get("shadow_forecaster")), None),
         }
     metas = [r.meta for r in records]
     summary = {
@@ -118,6 +119,8 @@ def markdown_table(summary: dict) -> str:
         tj = row["trajnet_test"]
         tj_s = f"{tj['min_ade_px']:.2f} / {tj['min_fde_px']:.2f} (K={tj['k']})" if tj else trajnet_missing(row)
         ep_s = f"{_fmt(m['episode_min_ade_m'].mean, '{:.2f}')} / {_fmt(m['episode_min_fde_m'].mean, '{:.2f}')}"
+        if row.get("shadow") and "shadow_min_ade_m" in m and m["shadow_min_ade_m"].n:
+            ep_s += f" ({row['shadow']}: {_fmt(m['shadow_min_ade_m'].mean, '{:.2f}')} / {_fmt(m['shadow_min_fde_m'].mean, '{:.2f}')})"
         cells = [fc, f"{row['ok']}/{row['failed']}", tj_s, ep_s]
         for spec in TABLE_METRICS:
             cells.append(_ci(m[spec.name], spec.fmt) if spec.ci else _fmt(m[spec.name].mean, spec.fmt))
@@ -127,6 +130,9 @@ def markdown_table(summary: dict) -> str:
                  "intervals say nothing about a difference, since every forecaster drives the same episodes; compare "
                  "forecasters with the paired table below. "
                  f"Identical episodes for every forecaster: {summary.get('identical_episodes')}.")
+    if any(r.get("shadow") for r in summary["rows"].values()):
+        lines.append("In brackets after the episode minADE/minFDE: the `--shadow` forecaster's, on the very same forecast "
+                     "requests (same agents, histories and robot path; the controller never saw it).")
     if summary.get("trajnet_source"):
         lines.append(summary["trajnet_source"])
     fails = {fc: r for fc, r in summary["rows"].items() if r["failed"]}

@@ -24,7 +24,9 @@ LATENCY_MODES = ("none", "measured", "fixed")
 @dataclass(frozen=True)
 class Issued:
     """One forecast as issued. Attributes: ids [N] agent ids of its rows; trajectories [N, K, 12, 2] m;
-    probabilities [N, K]; positions [N, 2] and radii [N] of the agents when issued; issued_s; wall_ms."""
+    probabilities [N, K]; positions [N, 2] and radii [N] of the agents when issued; issued_s; wall_ms;
+    shadow_trajectories [N, K', 12, 2] m: the shadow forecaster's prediction of the same rows from the same
+    inputs (None without one; scored beside the forecast, never seen by the controller)."""
 
     ids: np.ndarray
     trajectories: np.ndarray
@@ -33,6 +35,7 @@ class Issued:
     radii: np.ndarray
     issued_s: float
     wall_ms: float
+    shadow_trajectories: np.ndarray | None = None
 
     def as_forecast(self) -> Forecast:
         """The controller's view: step 0 is each agent's position when issued, then the 12 predicted steps."""
@@ -41,9 +44,11 @@ class Issued:
         return Forecast(traj, self.probabilities, self.radii, np.ones(len(self.ids), bool), 0.0, FORECAST_DT_S)
 
 
-def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, radius_m: float, max_agents: int) -> Issued | None:
+def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, radius_m: float, max_agents: int,
+                    shadow: Forecaster | None = None) -> Issued | None:
     """Forecast the agents near the robot now (None when there is none); only a declared
-    ``LoggedFutureForecaster`` (the oracle) is handed the log's future."""
+    ``LoggedFutureForecaster`` (the oracle) is handed the log's future. ``shadow``, when given, predicts
+    the same agents from the same histories (a paired in-episode comparison; its time is not counted)."""
     snap = world.agents_now()
     if len(snap.ids) == 0:
         return None
@@ -54,11 +59,14 @@ def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, rad
         return None
     ids = snap.ids[order]
     hist = world.histories(ids, steps=HISTORY_STEPS, dt_s=FORECAST_DT_S)
-    future = world.logged_future(ids, steps=HORIZON_STEPS, dt_s=FORECAST_DT_S) if isinstance(forecaster, LoggedFutureForecaster) else None
+    oracle = any(isinstance(f, LoggedFutureForecaster) for f in (forecaster, shadow))
+    future = world.logged_future(ids, steps=HORIZON_STEPS, dt_s=FORECAST_DT_S) if oracle else None
     t0 = time.perf_counter()
     pred = safe_predict(forecaster, hist, ctx, future=future, classes=snap.classes[order])
     ms = (time.perf_counter() - t0) * 1000.0
-    return Issued(ids, pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order], world.time_s, ms)
+    shadow_traj = None if shadow is None else safe_predict(shadow, hist, ctx, future=future, classes=snap.classes[order]).trajectories
+    return Issued(ids, pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order], world.time_s, ms,
+                  shadow_traj)
 
 
 class ForecastSchedule:

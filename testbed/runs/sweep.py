@@ -80,16 +80,28 @@ def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
         meta["simulation_code"] = plugins.simulation_code_digest(task.controller)
     except Exception as exc:  # noqa: BLE001 - an unimportable controller fails its episodes
         return EpisodeRecord(status="failed", reason=f"controller {task.controller!r} failed to load: {exc}", **base)
+    shadow_name = task.config.shadow_forecaster
     try:
         fc = plugins.forecaster(task.forecaster)
         meta["forecaster_checkpoint"] = plugins.forecaster_checkpoint(task.forecaster)
+        shadow = plugins.forecaster(shadow_name) if shadow_name else None
+        meta.update(_shadow_meta(shadow_name))
     except Exception as exc:  # noqa: BLE001 - a bad forecaster fails its episodes, the sweep goes on
-        return EpisodeRecord(status="failed", reason=f"forecaster {task.forecaster!r} failed to load: {exc}", **base)
+        return EpisodeRecord(status="failed", reason=f"forecaster {task.forecaster!r} or shadow {shadow_name!r} failed "
+                                                     f"to load: {exc}", **base)
     try:
         ctrl = plugins.controller(task.controller, task.scenario.controller_options)
     except Exception as exc:  # noqa: BLE001
         return EpisodeRecord(status="failed", reason=f"controller {task.controller!r} failed to load: {exc}", **base)
-    return run_episode(task.scenario, fc, ctrl, task.key, data, task.config, meta)
+    return run_episode(task.scenario, fc, ctrl, task.key, data, task.config, meta, shadow=shadow)
+
+
+def _shadow_meta(shadow_name: str | None) -> dict:
+    """The shadow forecaster's name and weights, in the record and its fingerprint (nothing without one,
+    so records run before shadows existed keep matching)."""
+    if not shadow_name:
+        return {}
+    return {"shadow_forecaster": shadow_name, "shadow_checkpoint": plugins.forecaster_checkpoint(shadow_name)}
 
 
 ENGINES = ("local", "ray")
@@ -100,7 +112,7 @@ def validate_tasks(tasks: list[EpisodeTask], data: str | None = None) -> None:
     scenario must build its world (scene id, start/goal on free ground, time window inside the video)."""
     from testbed.world.sources import make_world
 
-    for name in sorted({t.forecaster for t in tasks}):
+    for name in sorted({t.forecaster for t in tasks} | {t.config.shadow_forecaster for t in tasks if t.config.shadow_forecaster}):
         try:
             plugins.forecaster(name)
         except Exception as exc:  # noqa: BLE001 - re-raised as one clear error
@@ -141,7 +153,7 @@ def task_fingerprint(t: EpisodeTask) -> dict:
     the controller / world / loop code (simulation_code)."""
     return {"scenario_digest": scenario_digest(t.scenario, t.config),
             "forecaster_checkpoint": plugins.forecaster_checkpoint(t.forecaster), "data_digest": t.data_digest,
-            "simulation_code": plugins.simulation_code_digest(t.controller)}
+            "simulation_code": plugins.simulation_code_digest(t.controller), **_shadow_meta(t.config.shadow_forecaster)}
 
 
 def run_sweep(tasks: list[EpisodeTask], run_dir: str | Path, workers: int = 1, data: str | None = None,

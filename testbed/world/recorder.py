@@ -60,6 +60,8 @@ class Recorder:
         self.forecaster_ms: list[float] = []
         self.forecast_min_ade_m: list[float] = []
         self.forecast_min_fde_m: list[float] = []
+        self.shadow_min_ade_m: list[float] = []  # the shadow forecaster's, row for row beside forecast_min_*
+        self.shadow_min_fde_m: list[float] = []
         self._forecasts: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []  # step, avail step, ids, traj, prob
         self.plans: list[np.ndarray | None] = []
 
@@ -105,9 +107,13 @@ class Recorder:
         self._forecasts.append((int(step), int(available_step), np.asarray(ids, int), traj.astype(np.float32),
                                 prob.astype(np.float32)))
 
-    def record_forecast_errors(self, min_ade_m: np.ndarray, min_fde_m: np.ndarray) -> None:
+    def record_forecast_errors(self, min_ade_m: np.ndarray, min_fde_m: np.ndarray, shadow=None) -> None:
+        """Per scored forecast row; ``shadow``: the shadow forecaster's errors on the same rows (``.min_ade``, ``.min_fde``)."""
         self.forecast_min_ade_m.extend(np.asarray(min_ade_m, float).tolist())
         self.forecast_min_fde_m.extend(np.asarray(min_fde_m, float).tolist())
+        if shadow is not None:
+            self.shadow_min_ade_m.extend(np.asarray(shadow.min_ade, float).tolist())
+            self.shadow_min_fde_m.extend(np.asarray(shadow.min_fde, float).tolist())
 
     def record_controller(self, wall_ms: float, plan: np.ndarray | None) -> None:
         self.controller_ms.append(float(wall_ms))
