@@ -34,6 +34,7 @@ class RunOptions:
         timeout_s: wall-clock limit of one episode.
         reference: the forecaster every other one is compared with, episode by episode (testbed/runs/paired.py).
         shadow: a forecaster scored beside each one on its identical forecast requests (EpisodeConfig.shadow_forecaster).
+        trajnet_split: the TrajNet split of the report's open-loop column: test (default) or val (while choosing).
         retry_failed: rerun the episodes recorded as failed; force: run even if another live run holds the folder.
     """
 
@@ -58,6 +59,7 @@ class RunOptions:
     timeout_s: float | None = None
     reference: str = "cv"
     shadow: str | None = None
+    trajnet_split: str = "test"
     retry_failed: bool = False
     force: bool = False
 
@@ -96,7 +98,7 @@ def run_sweep_files(paths: list[str], options: RunOptions = RunOptions()) -> dic
     ran = run_sweep(tasks, out_dir, workers=o.workers, data=o.data, progress=o.progress, retry_failed=o.retry_failed,
                     engine=o.engine, address=o.address, force=o.force)
     wall = time.perf_counter() - t0
-    summary = summarize_run(out_dir, o.data, reference=o.reference)
+    summary = summarize_run(out_dir, o.data, reference=o.reference, trajnet_split=o.trajnet_split)
     html = _html(out_dir, summary, o.data, o.videos, o.video_codec) if o.html or o.video else None
     if o.print_table:
         from testbed.runs.report_paired import paired_markdown
@@ -171,6 +173,7 @@ def _options(args: argparse.Namespace, **extra) -> RunOptions:
                       video=args.video, html=not args.no_html, videos=args.videos, video_codec=args.video_codec,
                       latency=args.latency, latency_s=args.latency_s, progress=not args.no_progress, engine=args.engine,
                       address=args.address, timeout_s=args.timeout_s, reference=args.reference, shadow=args.shadow,
+                      trajnet_split=args.trajnet_split,
                       retry_failed=args.retry_failed, force=args.force, **extra)
 
 
@@ -209,7 +212,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from testbed.runs.report import markdown_table, summarize_run
     from testbed.runs.report_paired import paired_markdown
 
-    summary = summarize_run(args.run_dir, args.data, trajnet=not args.no_trajnet, reference=args.reference)
+    summary = summarize_run(args.run_dir, args.data, trajnet=not args.no_trajnet, reference=args.reference,
+                            trajnet_split=args.trajnet_split)
     print(markdown_table(summary) + "\n\n" + paired_markdown(summary))
     if args.html or args.video:
         print(f"wrote {_html(Path(args.run_dir), summary, args.data, args.videos, args.video_codec)}", file=sys.stderr)
@@ -249,6 +253,12 @@ def _video_args(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--video-codec", choices=("h264", "vp9"), default="h264", help="H.264 MP4 (default) or VP9 WebM")
 
 
+def _trajnet_split_arg(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--trajnet-split", choices=("test", "val"), default="test",
+                    help="TrajNet split of the open-loop column: test (the paper's protocol) or val (the validation "
+                         "videos carved from train: look at these while still choosing models or settings)")
+
+
 def _reference_arg(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--reference", default="cv", metavar="NAME",
                     help="compare every forecaster with this one on the paired episodes (default: cv)")
@@ -279,6 +289,7 @@ def _run_args(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--no-progress", action="store_true")
     sp.add_argument("--data", default=None, help="SDD root (default: $LOOPCAST_SDD)")
     _reference_arg(sp)
+    _trajnet_split_arg(sp)
 
 
 def _add_run(sub) -> None:
@@ -311,6 +322,7 @@ def _add_report(sub) -> None:
     _video_args(sp)
     sp.add_argument("--data", default=None)
     _reference_arg(sp)
+    _trajnet_split_arg(sp)
     sp.set_defaults(fn=_cmd_report)
 
 

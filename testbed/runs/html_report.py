@@ -32,7 +32,8 @@ def _num(x) -> float | None:
 
 def side_by_side(summary: dict) -> dict:
     """Header and rows of the side-by-side table; each cell is (text, sort value)."""
-    head = ["forecaster", "episodes ok/failed", "TrajNet minADE / minFDE px", "episode minADE / minFDE m"]
+    split = "" if summary.get("trajnet_split", "test") == "test" else f" {summary['trajnet_split']}"
+    head = ["forecaster", "episodes ok/failed", f"TrajNet{split} minADE / minFDE px", "episode minADE / minFDE m"]
     head += [m.title for m in TABLE_METRICS]
     rows = []
     for fc, row in summary["rows"].items():

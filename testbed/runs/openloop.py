@@ -45,20 +45,28 @@ class TrajnetTable:
 SKIPPED = TrajnetTable(line="TrajNet test figures: not computed (--no-trajnet).")
 
 
+TABLE_SPLITS = ("test", "val")
+
+
 def trajnet_test_table(names: list[str], data: str | Path | None = None,
-                       checkpoints: dict[str, str | None] | None = None) -> TrajnetTable:
+                       checkpoints: dict[str, str | None] | None = None, split: str = "test") -> TrajnetTable:
     """Figures of every forecaster in ``names`` (cached, see the module docstring). ``checkpoints``: the checkpoint
-    id each forecaster's episodes recorded; a forecaster that loads with another one gets a reason, not figures."""
+    id each forecaster's episodes recorded; a forecaster that loads with another one gets a reason, not figures.
+    ``split``: ``test`` (the paper's protocol, the default) or ``val`` (the validation videos carved from train:
+    what to look at while still choosing, so that iterating with ``testbed run`` never shows test figures)."""
     from forecaster.data.trajnet import load_split
     from testbed.runs.provenance import data_digest
 
+    if split not in TABLE_SPLITS:
+        raise ValueError(f"TrajNet split for the report must be one of {TABLE_SPLITS}, got {split!r}")
+    file_split = "test" if split == "test" else "train"
     try:
         root = resolve_data_root(data)
-        split_digest = _split_digest(root)
+        split_digest = _split_digest(root, file_split)
     except (DataRootError, FileNotFoundError) as exc:
-        return TrajnetTable(line=f"TrajNet test figures: none (no SDD data root or TrajNet test split: {exc}).")
+        return TrajnetTable(line=f"TrajNet {split} figures: none (no SDD data root or TrajNet {file_split} split: {exc}).")
     digest = data_digest(root)
-    data_key = hashlib.sha256(f"{digest}/{split_digest}".encode()).hexdigest()[:16]
+    data_key = hashlib.sha256((f"{digest}/{split_digest}" + ("" if split == "test" else f"/{split}")).encode()).hexdigest()[:16]
     scores: dict[str, dict] = {}
     errors: dict[str, str] = {}
     origin: dict[str, str] = {}
@@ -72,12 +80,12 @@ def trajnet_test_table(names: list[str], data: str | Path | None = None,
                 scores[name], origin[name] = cached, f"cache {path}"
                 continue
             if samples is None:
-                samples = load_split("test", root)
+                samples = load_split(split, root)
             scores[name] = _evaluate(name, samples, root, cid, digest, split_digest, path)
             origin[name] = f"evaluated now (cached to {path})"
         except Exception as exc:  # noqa: BLE001 - one forecaster's failure leaves every other row intact
             errors[name], origin[name] = f"{type(exc).__name__}: {exc}", "failed"
-    return TrajnetTable(scores, errors, origin, _line(origin, root, digest))
+    return TrajnetTable(scores, errors, origin, _line(origin, root, digest, split))
 
 
 def _checkpoint(name: str, recorded: str | None) -> str:
@@ -116,9 +124,9 @@ def _read_cache(path: Path) -> dict | None:
     return {**out, "cache_file": str(path)} if isinstance(out, dict) and "min_ade_px" in out else None
 
 
-def _split_digest(root: Path) -> str:
-    """16-hex digest of the bytes of the TrajNet test split files present (the NPZ, the CSV)."""
-    files = [root / "trajnet" / f"test_trajnet.{ext}" for ext in ("npz", "csv")]
+def _split_digest(root: Path, file_split: str = "test") -> str:
+    """16-hex digest of the bytes of a TrajNet split's files present (the NPZ, the CSV)."""
+    files = [root / "trajnet" / f"{file_split}_trajnet.{ext}" for ext in ("npz", "csv")]
     present = [f for f in files if f.is_file()]
     if not present:
         raise FileNotFoundError(f"no {files[0]} or {files[1]}")
@@ -132,7 +140,7 @@ def _safe(name: str) -> str:
     return name.replace(":", "_").replace("/", "_")
 
 
-def _line(origin: dict[str, str], root: Path, digest: str | None) -> str:
+def _line(origin: dict[str, str], root: Path, digest: str | None, split: str = "test") -> str:
     """One line: the data root, then the cache file of each cached forecaster, those evaluated now, those failed."""
     cached = [how.removeprefix("cache ") for how in origin.values() if how.startswith("cache ")]
     now = [name for name, how in origin.items() if how.startswith("evaluated")]
@@ -140,4 +148,4 @@ def _line(origin: dict[str, str], root: Path, digest: str | None) -> str:
     parts = ([f"from cache {', '.join(cached)}"] if cached else []) + \
         ([f"evaluated now (cached in {cache_dir()}): {', '.join(now)}"] if now else []) + \
         ([f"failed (reason in its row): {', '.join(failed)}"] if failed else [])
-    return f"TrajNet test figures (data root {root}, digest {digest}): {'; '.join(parts) or 'no forecasters'}."
+    return f"TrajNet {split} figures (data root {root}, digest {digest}): {'; '.join(parts) or 'no forecasters'}."

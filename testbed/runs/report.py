@@ -34,9 +34,10 @@ def _ci(a: Aggregate, fmt: str) -> str:
 
 
 def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: bool = True,
-                  reference: str = DEFAULT_REFERENCE) -> dict:
+                  reference: str = DEFAULT_REFERENCE, trajnet_split: str = "test") -> dict:
     """Aggregate per forecaster, compare every forecaster with ``reference`` on the paired episodes, break the
-    safety metrics down by encounter; write summary.json/.csv/.md, paired.csv and plots; return the summary."""
+    safety metrics down by encounter; write summary.json/.csv/.md, paired.csv and plots; return the summary.
+    ``trajnet_split``: the TrajNet split of the open-loop column (``test``, or ``val`` while still choosing)."""
     from testbed.runs.report_paired import encounter_summary
     from testbed.runs.openloop import SKIPPED, trajnet_test_table
 
@@ -50,7 +51,7 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
     cache = {r.key: episode_metrics(r) for r in records if r.ok}  # each episode's metrics computed once
     checkpoints = {fc: next((r.meta["forecaster_checkpoint"] for r in recs if r.meta.get("forecaster_checkpoint")), None)
                    for fc, recs in by_fc.items()}
-    tj = trajnet_test_table(sorted(by_fc, key=_order), data, checkpoints) if trajnet else SKIPPED
+    tj = trajnet_test_table(sorted(by_fc, key=_order), data, checkpoints, trajnet_split) if trajnet else SKIPPED
     rows = {}
     for fc, recs in sorted(by_fc.items(), key=lambda kv: _order(kv[0])):
         failures = Counter(r.reason.split(":")[0] if r.reason else "?" for r in recs if not r.ok)
@@ -75,6 +76,7 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
         "identical_episodes": _same_scenarios(by_fc),
         "rows": rows,
         "trajnet_source": tj.line,
+        "trajnet_split": trajnet_split,  # the rows' "trajnet_test" figures are of this split
     }
     summary["spearman_minade_vs_atfault"] = _spearman(rows)
     summary["paired"] = compare(records, reference, cache=cache)
@@ -112,7 +114,8 @@ def _spearman(rows: dict) -> dict:
 
 
 def markdown_table(summary: dict) -> str:
-    head = ["forecaster", "episodes ok/failed", "TrajNet minADE/minFDE px", "episode minADE/minFDE m"] + [m.title for m in TABLE_METRICS]
+    split = "" if summary.get("trajnet_split", "test") == "test" else f" {summary['trajnet_split']}"
+    head = ["forecaster", "episodes ok/failed", f"TrajNet{split} minADE/minFDE px", "episode minADE/minFDE m"] + [m.title for m in TABLE_METRICS]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for fc, row in summary["rows"].items():
         m = {k: Aggregate(**v) for k, v in row["metrics"].items()}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -160,3 +161,28 @@ def test_trajnet_figures_of_another_checkpoint_are_not_shown(sdd_root, tmp_path,
     t = trajnet_test_table(["static", "cv"], sdd_root, {"static": None, "cv": "0123456789abcdef"})
     assert "cv" not in t.scores and "the run's episodes used 0123456789abcdef" in t.errors["cv"]
     assert t.scores["static"]["k"] == 1 and t.origin["cv"] == "failed" and "failed (reason in its row): cv" in t.line
+
+
+def test_the_open_loop_column_can_show_the_validation_split_instead_of_test(small_run, sdd_root, tmp_path, monkeypatch):
+    """``--trajnet-split val`` scores the validation videos (what `forecaster eval --split val` scores), caches them
+    apart from the test figures and labels the column, so iterating with the testbed never shows test figures."""
+    from forecaster.data import load_split
+    from forecaster.evaluate import evaluate
+    from forecaster.registry import load_forecaster
+    from testbed.runs.openloop import trajnet_test_table
+
+    monkeypatch.setenv("LOOPCAST_CACHE", str(tmp_path / "cache"))
+    val = trajnet_test_table(["cv"], sdd_root, split="val")
+    test = trajnet_test_table(["cv"], sdd_root)
+    expected = evaluate(load_forecaster("cv"), load_split("val", sdd_root), sdd_root)[0]
+    assert val.scores["cv"]["samples"] == expected.samples < test.scores["cv"]["samples"]
+    assert val.scores["cv"]["min_ade_px"] == pytest.approx(expected.min_ade_px)
+    assert val.scores["cv"]["min_ade_px"] != pytest.approx(test.scores["cv"]["min_ade_px"])
+    assert val.line.startswith("TrajNet val figures") and len(list((tmp_path / "cache").rglob("*.json"))) == 2
+    run = tmp_path / "run"
+    shutil.copytree(small_run, run)  # the module's run keeps its test-split report
+    assert main(["report", str(run), "--data", str(sdd_root), "--trajnet-split", "val"]) == 0
+    md = (run / "summary.md").read_text()
+    assert "| TrajNet val minADE/minFDE px |" in md and "TrajNet val figures" in md
+    with pytest.raises(ValueError, match="one of"):
+        trajnet_test_table(["cv"], sdd_root, split="train")
