@@ -235,26 +235,31 @@ def forecaster_p95_ms(rec: EpisodeRecord) -> float:
     return _pct(rec.forecaster_ms, 95)
 
 
+def _mean_or_nan(values: list[float]) -> float:
+    """Mean of an episode's per-forecast-row errors; NaN where none was scored."""
+    return float(np.mean(values)) if values else float("nan")
+
+
 @metric("episode_min_ade_m", "episode minADE m", higher_is_better=False)
 def episode_min_ade_m(rec: EpisodeRecord) -> float:
     """In-episode minADE (m) of the forecasts against the logged futures (agents with a complete future)."""
-    return float(np.mean(rec.forecast_min_ade_m)) if rec.forecast_min_ade_m else float("nan")
+    return _mean_or_nan(rec.forecast_min_ade_m)
 
 
 @metric("episode_min_fde_m", "episode minFDE m", higher_is_better=False)
 def episode_min_fde_m(rec: EpisodeRecord) -> float:
-    return float(np.mean(rec.forecast_min_fde_m)) if rec.forecast_min_fde_m else float("nan")
+    return _mean_or_nan(rec.forecast_min_fde_m)
 
 
 @metric("shadow_min_ade_m", "shadow minADE m", higher_is_better=False)
 def shadow_min_ade_m(rec: EpisodeRecord) -> float:
     """The shadow forecaster's in-episode minADE on the very forecasts this episode scored (NaN without one)."""
-    return float(np.mean(rec.shadow_min_ade_m)) if rec.shadow_min_ade_m else float("nan")
+    return _mean_or_nan(rec.shadow_min_ade_m)
 
 
 @metric("shadow_min_fde_m", "shadow minFDE m", higher_is_better=False)
 def shadow_min_fde_m(rec: EpisodeRecord) -> float:
-    return float(np.mean(rec.shadow_min_fde_m)) if rec.shadow_min_fde_m else float("nan")
+    return _mean_or_nan(rec.shadow_min_fde_m)
 
 
 @metric("min_ade_vs_shadow_m", "minADE − shadow m", "{:+.3f}", higher_is_better=False)
@@ -264,7 +269,7 @@ def min_ade_vs_shadow_m(rec: EpisodeRecord) -> float:
     minADE, where each forecaster's robot drives elsewhere and meets other agents."""
     if not rec.shadow_min_ade_m:
         return float("nan")
-    return float(np.mean(np.asarray(rec.forecast_min_ade_m) - np.asarray(rec.shadow_min_ade_m)))
+    return _mean_or_nan(list(np.asarray(rec.forecast_min_ade_m) - np.asarray(rec.shadow_min_ade_m)))
 
 
 def episode_metrics(rec: EpisodeRecord) -> dict[str, float]:
