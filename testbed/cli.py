@@ -254,7 +254,9 @@ def _video_args(sp: argparse.ArgumentParser) -> None:
 
 
 def _trajnet_split_arg(sp: argparse.ArgumentParser) -> None:
-    sp.add_argument("--trajnet-split", choices=("test", "val"), default="test",
+    from testbed.runs.openloop import TABLE_SPLITS
+
+    sp.add_argument("--trajnet-split", choices=TABLE_SPLITS, default="test",
                     help="TrajNet split of the open-loop column: test (the paper's protocol) or val (the validation "
                          "videos carved from train: look at these while still choosing models or settings)")
 

@@ -90,8 +90,13 @@ class Episode:
     def __init__(self, scenario: Scenario, forecaster: Forecaster | None, controller: Controller | None,
                  data: str | Path | None = None, config: EpisodeConfig = EpisodeConfig(), world: World | None = None,
                  shadow: Forecaster | None = None) -> None:
-        """``shadow``: the loaded ``config.shadow_forecaster`` (scored beside ``forecaster``, see EpisodeConfig)."""
+        """``shadow``: a forecaster scored beside ``forecaster`` (see EpisodeConfig); when None, the one
+        ``config.shadow_forecaster`` names is loaded, so a config asking for a shadow always gets one."""
         self.scenario, self.forecaster, self.controller, self.config = scenario, forecaster, controller, config
+        if shadow is None and config.shadow_forecaster:
+            from testbed import plugins
+
+            shadow = plugins.forecaster(config.shadow_forecaster)
         self.shadow = shadow
         self.world = world if world is not None else make_world(scenario, data, recorder=config.recorder)
         self.schedule = ForecastSchedule(scenario.dt_s, config.latency, config.fixed_latency_s)

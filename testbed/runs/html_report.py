@@ -20,7 +20,7 @@ from testbed.runs import report_media as media
 from testbed.runs.metrics import Aggregate
 from testbed.runs.provenance import describe
 from testbed.runs.record import EpisodeRecord
-from testbed.runs.report import TABLE_METRICS, _ci, _fmt, trajnet_missing
+from testbed.runs.report import TABLE_METRICS, _ci, _fmt, trajnet_label, trajnet_missing
 from testbed.runs.results import read_records
 
 INDEX_FILE = "index.html"
@@ -32,8 +32,7 @@ def _num(x) -> float | None:
 
 def side_by_side(summary: dict) -> dict:
     """Header and rows of the side-by-side table; each cell is (text, sort value)."""
-    split = "" if summary.get("trajnet_split", "test") == "test" else f" {summary['trajnet_split']}"
-    head = ["forecaster", "episodes ok/failed", f"TrajNet{split} minADE / minFDE px", "episode minADE / minFDE m"]
+    head = ["forecaster", "episodes ok/failed", f"{trajnet_label(summary)} minADE / minFDE px", "episode minADE / minFDE m"]
     head += [m.title for m in TABLE_METRICS]
     rows = []
     for fc, row in summary["rows"].items():
@@ -113,7 +112,8 @@ def figures(run_dir: Path, summary: dict) -> tuple[list[dict], list[str]]:
         shown.append({"src": "metrics_by_forecaster.png", "title": "closed-loop metrics by forecaster (mean, 95% bootstrap CI)"})
     with_tj = [fc for fc, r in summary["rows"].items() if r.get("trajnet_test")]
     if len(with_tj) >= 3 and (run_dir / "openloop_vs_atfault.png").is_file():
-        shown.append({"src": "openloop_vs_atfault.png", "title": "open-loop accuracy (TrajNet test minADE) vs at-fault rate"})
+        shown.append({"src": "openloop_vs_atfault.png",
+                      "title": f"open-loop accuracy (TrajNet {summary.get('trajnet_split', 'test')} minADE) vs at-fault rate"})
     else:
         left_out.append(f"open-loop vs at-fault plot left out: TrajNet test scores for {len(with_tj)} forecaster(s) "
                         f"({', '.join(with_tj) or 'none'}); a rank correlation needs at least 3 (no TrajNet data, "

@@ -269,7 +269,7 @@ def min_ade_vs_shadow_m(rec: EpisodeRecord) -> float:
     minADE, where each forecaster's robot drives elsewhere and meets other agents."""
     if not rec.shadow_min_ade_m:
         return float("nan")
-    return _mean_or_nan(list(np.asarray(rec.forecast_min_ade_m) - np.asarray(rec.shadow_min_ade_m)))
+    return float(np.mean(np.subtract(rec.forecast_min_ade_m, rec.shadow_min_ade_m)))
 
 
 def episode_metrics(rec: EpisodeRecord) -> dict[str, float]:

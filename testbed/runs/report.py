@@ -113,16 +113,21 @@ def _spearman(rows: dict) -> dict:
             "forecasters": names}
 
 
+def trajnet_label(summary: dict) -> str:
+    """"TrajNet" for the test split (the paper's protocol), "TrajNet val" when the report scored the validation videos."""
+    split = summary.get("trajnet_split", "test")
+    return "TrajNet" if split == "test" else f"TrajNet {split}"
+
+
 def markdown_table(summary: dict) -> str:
-    split = "" if summary.get("trajnet_split", "test") == "test" else f" {summary['trajnet_split']}"
-    head = ["forecaster", "episodes ok/failed", f"TrajNet{split} minADE/minFDE px", "episode minADE/minFDE m"] + [m.title for m in TABLE_METRICS]
+    head = ["forecaster", "episodes ok/failed", f"{trajnet_label(summary)} minADE/minFDE px", "episode minADE/minFDE m"] + [m.title for m in TABLE_METRICS]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for fc, row in summary["rows"].items():
         m = {k: Aggregate(**v) for k, v in row["metrics"].items()}
         tj = row["trajnet_test"]
         tj_s = f"{tj['min_ade_px']:.2f} / {tj['min_fde_px']:.2f} (K={tj['k']})" if tj else trajnet_missing(row)
         ep_s = f"{_fmt(m['episode_min_ade_m'].mean, '{:.2f}')} / {_fmt(m['episode_min_fde_m'].mean, '{:.2f}')}"
-        if row.get("shadow") and "shadow_min_ade_m" in m and m["shadow_min_ade_m"].n:
+        if row.get("shadow") and m["shadow_min_ade_m"].n:
             ep_s += f" ({row['shadow']}: {_fmt(m['shadow_min_ade_m'].mean, '{:.2f}')} / {_fmt(m['shadow_min_fde_m'].mean, '{:.2f}')})"
         cells = [fc, f"{row['ok']}/{row['failed']}", tj_s, ep_s]
         for spec in TABLE_METRICS:
@@ -193,7 +198,8 @@ def plot_run(run_dir: Path, summary: dict) -> None:
         fa = rows[n]["metrics"]["at_fault"]
         ax.errorbar(tj["min_ade_px"], fa["mean"], yerr=[[fa["mean"] - fa["lo"]], [fa["hi"] - fa["mean"]]], fmt="o", capsize=4)
         ax.annotate(n, (tj["min_ade_px"], fa["mean"]), textcoords="offset points", xytext=(5, 5))
-    ax.set_xlabel("TrajNet test minADE (px, K=20)")
+    split = summary.get("trajnet_split", "test")
+    ax.set_xlabel(f"TrajNet {split} minADE (px, K=20)")
     ax.set_ylabel("at-fault collision rate (marginal, 95% CI)")
     ax.set_title("open-loop accuracy vs closed-loop safety")
     fig.tight_layout()

@@ -57,14 +57,14 @@ def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, rad
     order = order[dist[order] <= radius_m][:max_agents]
     if order.size == 0:
         return None
-    ids = snap.ids[order]
+    ids, classes = snap.ids[order], snap.classes[order]
     hist = world.histories(ids, steps=HISTORY_STEPS, dt_s=FORECAST_DT_S)
     oracle = any(isinstance(f, LoggedFutureForecaster) for f in (forecaster, shadow))
     future = world.logged_future(ids, steps=HORIZON_STEPS, dt_s=FORECAST_DT_S) if oracle else None
     t0 = time.perf_counter()
-    pred = safe_predict(forecaster, hist, ctx, future=future, classes=snap.classes[order])
+    pred = safe_predict(forecaster, hist, ctx, future=future, classes=classes)
     ms = (time.perf_counter() - t0) * 1000.0
-    shadow_traj = None if shadow is None else safe_predict(shadow, hist, ctx, future=future, classes=snap.classes[order]).trajectories
+    shadow_traj = None if shadow is None else safe_predict(shadow, hist, ctx, future=future, classes=classes).trajectories
     return Issued(ids, pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order], world.time_s, ms,
                   shadow_traj)
 

@@ -87,8 +87,8 @@ def run_task(task: EpisodeTask, data: str | None = None) -> EpisodeRecord:
         shadow = plugins.forecaster(shadow_name) if shadow_name else None
         meta.update(_shadow_meta(shadow_name))
     except Exception as exc:  # noqa: BLE001 - a bad forecaster fails its episodes, the sweep goes on
-        return EpisodeRecord(status="failed", reason=f"forecaster {task.forecaster!r} or shadow {shadow_name!r} failed "
-                                                     f"to load: {exc}", **base)
+        which = f"forecaster {task.forecaster!r}" + (f" or shadow forecaster {shadow_name!r}" if shadow_name else "")
+        return EpisodeRecord(status="failed", reason=f"{which} failed to load: {exc}", **base)
     try:
         ctrl = plugins.controller(task.controller, task.scenario.controller_options)
     except Exception as exc:  # noqa: BLE001
@@ -112,11 +112,13 @@ def validate_tasks(tasks: list[EpisodeTask], data: str | None = None) -> None:
     scenario must build its world (scene id, start/goal on free ground, time window inside the video)."""
     from testbed.world.sources import make_world
 
-    for name in sorted({t.forecaster for t in tasks} | {t.config.shadow_forecaster for t in tasks if t.config.shadow_forecaster}):
+    roles = {t.forecaster: "forecaster" for t in tasks}
+    roles.update({t.config.shadow_forecaster: "shadow forecaster (--shadow)" for t in tasks if t.config.shadow_forecaster})
+    for name in sorted(roles):
         try:
             plugins.forecaster(name)
         except Exception as exc:  # noqa: BLE001 - re-raised as one clear error
-            raise ValueError(f"forecaster {name!r} cannot be loaded: {exc}") from exc
+            raise ValueError(f"{roles[name]} {name!r} cannot be loaded: {exc}") from exc
     for name, opts in sorted({(t.controller, t.scenario.controller_options) for t in tasks}, key=repr):
         try:
             plugins.controller(name, opts)

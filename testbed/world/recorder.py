@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from forecaster.metrics import PerSampleErrors
 from testbed.world.contacts import Contact
 from testbed.world.robot import RobotState
 
@@ -107,8 +108,9 @@ class Recorder:
         self._forecasts.append((int(step), int(available_step), np.asarray(ids, int), traj.astype(np.float32),
                                 prob.astype(np.float32)))
 
-    def record_forecast_errors(self, min_ade_m: np.ndarray, min_fde_m: np.ndarray, shadow=None) -> None:
-        """Per scored forecast row; ``shadow``: the shadow forecaster's errors on the same rows (``.min_ade``, ``.min_fde``)."""
+    def record_forecast_errors(self, min_ade_m: np.ndarray, min_fde_m: np.ndarray,
+                               shadow: PerSampleErrors | None = None) -> None:
+        """Per scored forecast row; ``shadow``: the shadow forecaster's errors on the same rows."""
         self.forecast_min_ade_m.extend(np.asarray(min_ade_m, float).tolist())
         self.forecast_min_fde_m.extend(np.asarray(min_fde_m, float).tolist())
         if shadow is not None:

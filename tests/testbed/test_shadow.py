@@ -62,3 +62,13 @@ def test_a_shadow_that_cannot_load_is_named_before_anything_runs(tmp_path):
     tasks = expand("plaza.py", "h", [plaza(duration=2.0)], ["cv"], "straight", EpisodeConfig(shadow_forecaster="no-such"))
     with pytest.raises(ValueError, match="no-such"):
         validate_tasks(tasks)
+
+
+def test_a_config_that_names_a_shadow_gets_it_without_a_loaded_one():
+    """The gymnasium env and scripts pass only an EpisodeConfig: the named shadow is loaded, not silently dropped."""
+    from testbed.control import load_controller
+
+    rec = run_episode(plaza(duration=8.0), ConstantVelocity(), load_controller("straight"),
+                      config=EpisodeConfig(shadow_forecaster="static"))
+    assert len(rec.shadow_min_ade_m) == len(rec.forecast_min_ade_m) > 10
+    assert episode_metrics(rec)["min_ade_vs_shadow_m"] < 0  # CV beats standing still on walkers
