@@ -12,7 +12,6 @@ are what the run record does not keep, hence this script.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 
 import numpy as np
@@ -23,13 +22,7 @@ from forecaster.models.baselines import fit_velocity
 from forecaster.registry import load_forecaster
 from testbed.control import load_controller
 from testbed.runs.episode import Episode
-
-
-def _scenarios(scene: str, episodes: int):
-    spec = importlib.util.spec_from_file_location("sdd_crossings", "scenarios/sdd_crossings.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.scenarios(scenes=[scene], episodes=episodes)
+from testbed.scenario.loader import load_scenarios
 
 
 def _rows(episode: Episode, key: str) -> list[dict]:
@@ -55,12 +48,12 @@ def rows(out: str, scenes: list[str], episodes: int) -> None:
     p2t, cvn = load_forecaster("p2t", k=20, seed=0), load_forecaster("cv-noise", k=20, seed=0)
     with open(out, "w") as fh:
         for scene in scenes:
-            for i, sc in enumerate(_scenarios(scene, episodes)):
+            for i, sc in enumerate(load_scenarios("scenarios/sdd_crossings.py", scenes=[scene], episodes=episodes)):
                 ep = Episode(sc, p2t, load_controller("mpc"), shadow=cvn)
                 while not ep.done:
                     due = ep.schedule.due(ep.world.step_index)
                     ep.prepare()
-                    if due and ep.schedule.current is not None and ep.schedule.current.issued_s == ep.world.time_s:
+                    if due and ep.schedule.current is not None:  # no latency: the forecast just issued
                         fh.writelines(json.dumps(r) + "\n" for r in _rows(ep, f"{scene}_{i:03d}"))
                     ep.step()
                 fh.flush()
