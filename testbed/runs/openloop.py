@@ -66,6 +66,7 @@ def trajnet_test_table(names: list[str], data: str | Path | None = None,
     except (DataRootError, FileNotFoundError) as exc:
         return TrajnetTable(line=f"TrajNet {split} figures: none (no SDD data root or TrajNet {file_split} split: {exc}).")
     digest = data_digest(root)
+    # the test key is the one used before the split option existed, so its cached figures stay valid
     data_key = hashlib.sha256((f"{digest}/{split_digest}" + ("" if split == "test" else f"/{split}")).encode()).hexdigest()[:16]
     scores: dict[str, dict] = {}
     errors: dict[str, str] = {}
