@@ -63,7 +63,8 @@ class MPCController(PathTracking):
         self.options = MPCOptions.from_dict({**_asdict(base), **overrides}) if overrides else base
         o = self.options
         solvers = (o.solver,) + ((o.fallback_solver,) if o.fallback_solver not in ("none", o.solver) else ())
-        self.shape = ProblemShape(o.horizon_steps, o.step_s, o.agent_rows, o.static_slots, solvers, o.max_iter, o.tol)
+        self.shape = ProblemShape(o.horizon_steps, o.step_s, o.agent_rows, o.static_slots, solvers, o.max_iter, o.tol,
+                                  o.agent_constraint)
         self.t_s = o.step_s * np.arange(1, o.horizon_steps + 1)
         self._problem: MPCProblem | None = None
         self.limits = RobotLimits()
@@ -230,9 +231,10 @@ class MPCController(PathTracking):
         if o.agent_rows < o.agent_slots:
             rows = nearest_per_stage(slots, plan_xy[1:], o.agent_rows)
         x_init = np.concatenate([[0.0, 0.0], robot[2:5]])
+        normals = halfplane_normals(rows[0], plan_xy[1:], robot[:2]) if o.agent_constraint == "halfplane" else None
         return self.problem.pack_params(
             x_init, carrot, heading, rows[0] - origin, rows[1], rows[2], static_all - origin,
-            self.limits.radius_m + o.static_margin_m, self._weights,
+            self.limits.radius_m + o.static_margin_m, self._weights, normals,
         )  # fmt: skip
 
     def _guess(self, robot: np.ndarray, time_s: float, carrot_s: np.ndarray) -> np.ndarray:
@@ -284,6 +286,18 @@ class MPCController(PathTracking):
         else:
             omega = robot[4] - np.sign(robot[4]) * min(abs(robot[4]), self.limits.alpha_max_radps2 * self.dt_s)
         return self._command(robot, v, omega)
+
+
+def halfplane_normals(agent_xy: np.ndarray, plan_xy: np.ndarray, robot_xy: np.ndarray) -> np.ndarray:
+    """[S, N, 2] unit normals from each row's agent position [S, N, 2] towards the warm-start plan [N, 2];
+    where the plan sits on the agent, towards the robot's current position, else +x."""
+    normals = plan_xy[None] - agent_xy
+    norm = np.linalg.norm(normals, axis=-1, keepdims=True)
+    to_robot = robot_xy[None, None] - agent_xy
+    robot_norm = np.linalg.norm(to_robot, axis=-1, keepdims=True)
+    normals = np.where(norm > 1e-6, normals, to_robot)
+    norm = np.where(norm > 1e-6, norm, robot_norm)
+    return np.where(norm > 1e-6, normals / np.maximum(norm, 1e-12), np.array([1.0, 0.0]))
 
 
 def _cuts_deeper(p1: np.ndarray, robot_xy: np.ndarray, slots: AgentSlots, slack_m: float) -> bool:

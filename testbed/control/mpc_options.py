@@ -10,6 +10,7 @@ from testbed.control.safety import SafetyFilter
 from testbed.options import check_ranges, from_options
 
 SOLVERS = ("fatrop", "ipopt")
+AGENT_CONSTRAINTS = ("disc", "halfplane")
 
 
 def _range(lo: float, hi: float, lo_open: bool = False) -> tuple[float, float, bool]:
@@ -74,6 +75,9 @@ class MPCOptions:
         stage_rows: agent constraint rows per NLP stage. 0 (default): one row per slot, every slot at
             every stage. n > 0: n rows, filled at each stage with the n slots nearest the warm-start
             plan there (``slots.nearest_per_stage``), so the solver's size follows n, not the slots.
+        agent_constraint: ``disc`` (default: ``‖p − a‖ ≥ d``, non-convex) or ``halfplane``: each row is the
+            disc's tangent half-plane facing the warm-start plan at that stage, ``n · (p − a) ≥ d`` (convex,
+            more conservative; the normals are re-linearised every step, as in sequential convex MPC).
         static_slots: obstacle-boundary points (nearest to the previous plan) constrained per step.
         consider_radius_m: agents farther than this from the robot get no slot.
         min_mode_probability: modes below this probability get no slot (an agent's most likely mode always does).
@@ -123,6 +127,7 @@ class MPCOptions:
     max_agents: int = 10
     max_modes: int = 3
     stage_rows: int = 0
+    agent_constraint: str = "disc"
     static_slots: int = 12
     consider_radius_m: float = 8.0
     min_mode_probability: float = 0.02
@@ -166,6 +171,8 @@ class MPCOptions:
         check_ranges(self, _RANGES)
         if self.solver not in SOLVERS:
             raise ValueError(f"MPCOptions.solver = {self.solver!r} is out of range; valid: {SOLVERS}")
+        if self.agent_constraint not in AGENT_CONSTRAINTS:
+            raise ValueError(f"MPCOptions.agent_constraint = {self.agent_constraint!r} is out of range; valid: {AGENT_CONSTRAINTS}")
         if self.fallback_solver not in SOLVERS + ("none",):
             raise ValueError(f"MPCOptions.fallback_solver = {self.fallback_solver!r} is out of range; valid: {SOLVERS + ('none',)}")
 

@@ -58,6 +58,8 @@ class ProblemShape:
         solvers: solver plugins to build (``fatrop``, ``ipopt``).
         max_iter: iteration limit.
         tol: convergence tolerance.
+        agent_constraint: ``disc`` (``‖p − a‖ ≥ d``) or ``halfplane`` (``n · (p − a) ≥ d`` with the unit
+            normal ``n`` a parameter: the disc's tangent half-plane facing the warm-start plan; convex).
     """
 
     horizon_steps: int
@@ -67,6 +69,7 @@ class ProblemShape:
     solvers: tuple[str, ...] = ("fatrop", "ipopt")
     max_iter: int = 100
     tol: float = 1e-4
+    agent_constraint: str = "disc"
 
 
 @dataclass(frozen=True)
@@ -107,10 +110,11 @@ class MPCProblem:
         agent = ca.SX.sym("agent", 2 * n, s_n)  # column j = slot j, rows (x1, y1, x2, y2, ...)
         agent_d = ca.SX.sym("agent_d", s_n, n)  # column k-1 = stage k
         agent_w = ca.SX.sym("agent_w", s_n, n)
+        agent_n = ca.SX.sym("agent_n", 2 * n, s_n)  # unit normals (halfplane rows), laid out like ``agent``
         static = ca.SX.sym("static", 2, o_n)
         static_d = ca.SX.sym("static_d")
         wts = dict(zip(WEIGHT_NAMES, ca.vertsplit(ca.SX.sym("weights", len(WEIGHT_NAMES)))))
-        params = [x_init, carrot, heading, agent, agent_d, agent_w, static, static_d, ca.vertcat(*wts.values())]
+        params = [x_init, carrot, heading, agent, agent_d, agent_w, agent_n, static, static_d, ca.vertcat(*wts.values())]
         self.param_sizes = [int(p.numel()) for p in params]
         p_all = ca.vertcat(*[ca.vec(p) for p in params])
 
@@ -149,7 +153,10 @@ class MPCProblem:
             if s_n:
                 dx = pos[0] - agent[2 * (k - 1), :].T
                 dy = pos[1] - agent[2 * (k - 1) + 1, :].T
-                d = ca.sqrt(dx**2 + dy**2 + 1e-6)
+                if shape.agent_constraint == "halfplane":
+                    d = dx * agent_n[2 * (k - 1), :].T + dy * agent_n[2 * (k - 1) + 1, :].T
+                else:
+                    d = ca.sqrt(dx**2 + dy**2 + 1e-6)
                 d_k, w_k = agent_d[:, k - 1], agent_w[:, k - 1]
                 g.append(d + s_agent * inv_w[:, k - 1] - d_k)
                 eq += [False] * s_n
@@ -169,9 +176,11 @@ class MPCProblem:
         self.build_s = time.perf_counter() - t0
 
     # ---- packing helpers
-    def pack_params(self, x_init, carrot, heading, agent, agent_d, agent_w, static, static_d, weights) -> np.ndarray:
+    def pack_params(self, x_init, carrot, heading, agent, agent_d, agent_w, static, static_d, weights,
+                    agent_n=None) -> np.ndarray:
         """Parameter vector. carrot [N, 2], heading [N, 2] unit vectors, agent [S, N, 2], agent_d and
-        agent_w [S, N] per stage or [S] for every stage, static [O, 2] (solve frame)."""
+        agent_w [S, N] per stage or [S] for every stage, static [O, 2] (solve frame); agent_n [S, N, 2]
+        unit normals of the halfplane rows (unused by disc rows; None: zeros)."""
         n, s_n = self.shape.horizon_steps, self.shape.agent_slots
 
         def per_stage(a) -> np.ndarray:  # [S] or [S, N] -> column-major of [S, N] == row-major of [N, S]
@@ -184,6 +193,7 @@ class MPCProblem:
             np.asarray(agent, float).reshape(-1, 2 * n).ravel(),  # [2N, S] column-major == [S, 2N] row-major
             per_stage(agent_d),
             per_stage(agent_w),
+            np.zeros(2 * n * s_n) if agent_n is None else np.asarray(agent_n, float).reshape(-1, 2 * n).ravel(),
             np.asarray(static, float).reshape(-1, 2).ravel(),
             np.atleast_1d(np.asarray(static_d, float)),
             np.asarray(weights, float).ravel(),
