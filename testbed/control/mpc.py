@@ -43,7 +43,7 @@ from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
 from testbed.control.safety import AgentTracker, SafetyFilter
-from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots, nearest_per_stage
+from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots, stage_order
 from testbed.scenario.spec import RobotLimits
 
 if TYPE_CHECKING:
@@ -227,11 +227,16 @@ class MPCController(PathTracking):
         """The NLP's parameter vector (solve frame: ``origin`` at 0); with ``stage_rows`` the agent rows
         are filled per stage from the slots nearest the warm-start plan ``plan_xy`` [N+1, 2] (world)."""
         o = self.options
+        normals = None
+        if o.agent_constraint == "halfplane":
+            normals = halfplane_normals(slots.positions, slots.clearance_m, plan_xy[1:], robot[:2])
         rows = (slots.positions, slots.clearance_m, slots.weight)
         if o.agent_rows < o.agent_slots:
-            rows = nearest_per_stage(slots, plan_xy[1:], o.agent_rows)
+            order = stage_order(slots, plan_xy[1:], o.agent_rows)
+            steps = np.arange(order.shape[1])[None]
+            rows = (slots.positions[order, steps], slots.clearance_m[order], slots.weight[order])
+            normals = None if normals is None else normals[order, steps]
         x_init = np.concatenate([[0.0, 0.0], robot[2:5]])
-        normals = halfplane_normals(rows[0], plan_xy[1:], robot[:2]) if o.agent_constraint == "halfplane" else None
         return self.problem.pack_params(
             x_init, carrot, heading, rows[0] - origin, rows[1], rows[2], static_all - origin,
             self.limits.radius_m + o.static_margin_m, self._weights, normals,
@@ -288,15 +293,20 @@ class MPCController(PathTracking):
         return self._command(robot, v, omega)
 
 
-def halfplane_normals(agent_xy: np.ndarray, plan_xy: np.ndarray, robot_xy: np.ndarray) -> np.ndarray:
-    """[S, N, 2] unit normals from each row's agent position [S, N, 2] towards the warm-start plan [N, 2];
-    where the plan sits on the agent, towards the robot's current position, else +x."""
-    normals = plan_xy[None] - agent_xy
+def halfplane_normals(agent_xy: np.ndarray, clearance_m: np.ndarray, plan_xy: np.ndarray, robot_xy: np.ndarray) -> np.ndarray:
+    """[S, N, 2] unit normals of the halfplane rows of the slots (agent positions [S, N, 2], clearance [S]).
+
+    Each points from the agent towards the warm-start plan [N, 2] at that step: the disc's tangent facing
+    the plan, the convex-feasible-set linearisation, continuous as the plan moves. A slot whose disc holds
+    the robot now (at step 1) would, through a plan that runs on past the agent, put the robot on its far
+    side; its normals point towards the robot's current position instead (leave the way it came), as where
+    the plan sits on the agent; +x where the robot does too."""
+    to_plan = plan_xy[None] - agent_xy
+    to_robot = np.broadcast_to(robot_xy[None, None] - agent_xy, agent_xy.shape)
+    robot_inside = np.linalg.norm(robot_xy[None] - agent_xy[:, 0], axis=-1) < np.asarray(clearance_m)  # [S]
+    use_robot = robot_inside[:, None, None] | (np.linalg.norm(to_plan, axis=-1, keepdims=True) <= 1e-6)
+    normals = np.where(use_robot, to_robot, to_plan)
     norm = np.linalg.norm(normals, axis=-1, keepdims=True)
-    to_robot = robot_xy[None, None] - agent_xy
-    robot_norm = np.linalg.norm(to_robot, axis=-1, keepdims=True)
-    normals = np.where(norm > 1e-6, normals, to_robot)
-    norm = np.where(norm > 1e-6, norm, robot_norm)
     return np.where(norm > 1e-6, normals / np.maximum(norm, 1e-12), np.array([1.0, 0.0]))
 
 

@@ -152,11 +152,16 @@ def nearest_per_stage(slots: AgentSlots, plan_xy: np.ndarray, n_rows: int) -> tu
     Why: a slot matters at the steps where it is near the robot's path, and the solver's cost grows
     with the rows per stage, not with the slots behind them; so 20 agents × 3 modes can be
     constrained through 30 rows per stage."""
-    s_n, n = slots.positions.shape[:2]
+    order = stage_order(slots, plan_xy, n_rows)
+    steps = np.arange(order.shape[1])[None]
+    return slots.positions[order, steps], slots.clearance_m[order], slots.weight[order]
+
+
+def stage_order(slots: AgentSlots, plan_xy: np.ndarray, n_rows: int) -> np.ndarray:
+    """[R, N]: the slot held by row r at MPC step k in :func:`nearest_per_stage`."""
+    s_n = slots.positions.shape[0]
     if not 0 < n_rows <= s_n:
         raise ValueError(f"nearest_per_stage: need 0 < n_rows <= {s_n} slots, got {n_rows}")
     gap = np.linalg.norm(slots.positions - np.asarray(plan_xy, float)[None], axis=-1) - slots.clearance_m[:, None]
     gap[slots.agent < 0] = np.inf
-    order = np.argsort(gap, axis=0, kind="stable")[:n_rows]  # [R, N] slot of row r at step k
-    steps = np.arange(n)[None]
-    return slots.positions[order, steps], slots.clearance_m[order], slots.weight[order]
+    return np.argsort(gap, axis=0, kind="stable")[:n_rows]

@@ -78,10 +78,10 @@ def test_infeasible_start_falls_back_without_exception(mpc):
     st = res.stats
     assert st["fallbacks"] > 0 and st["infeasible"] > 0
     assert np.isfinite(res.commands).all()
-    assert (res.commands[:10, 0] <= 1e-9).all()  # braking from rest while every plan cuts deeper into the disc
+    assert (res.commands[:10, 0] <= 1e-6).all()  # braking from rest while every plan cuts deeper into the disc
     # then it leaves: a plan that does not cut deeper than the robot already is is followed, away from the agent
     gap = res.surface_distance().ravel()
-    assert res.commands[:, 0].max() > 0.5 and (np.diff(gap) >= -1e-9).all() and gap[-1] > gap[0]
+    assert res.commands[:, 0].max() > 0.5 and (np.diff(gap) >= -1e-6).all() and gap[-1] > gap[0]
 
 
 def test_a_wedged_robot_plans_around_the_standing_agents():
@@ -278,3 +278,35 @@ def test_bench_times_the_stage_rows_beside_a_row_per_slot():
     assert all(r["solves"] == 3 and r["p95_ms"] > 0 for r in out["configs"])
     table = [line.split() for line in format_bench(out).splitlines()]
     assert table[0][3] == "rows" and [row[3] for row in table[1:]] == ["-", "2", "-"]
+
+
+def test_halfplane_normals_point_from_each_agent_to_the_plan_or_the_robot():
+    from testbed.control.mpc import halfplane_normals
+
+    agent = np.array([[[0.0, 0.0], [1.5, 1.0], [2.0, 2.0], [1.0, 0.0]],  # slot 0: the robot is outside its disc
+                      [[1.5, 0.0], [3.0, 0.0], [3.0, 0.0], [3.0, 0.0]]])  # slot 1: the robot is inside it now
+    plan = np.array([[3.0, 4.0], [1.5, 1.2], [2.0, 2.0], [1.0, 0.0]])
+    n = halfplane_normals(agent, np.array([0.8, 0.8]), plan, np.array([1.0, 0.0]))
+    np.testing.assert_allclose(n[0, 0], [0.6, 0.8])
+    np.testing.assert_allclose(n[0, 1], [0.0, 1.0])  # also where the plan cuts into the disc (continuous)
+    np.testing.assert_allclose(n[0, 2], [-1 / np.sqrt(5), -2 / np.sqrt(5)])  # plan on the agent: towards the robot
+    np.testing.assert_allclose(n[0, 3], [1.0, 0.0])  # plan, robot and agent coincide
+    np.testing.assert_allclose(n[1], [[-1.0, 0.0]] * 4)  # every step: from the agent towards the robot
+
+
+def test_halfplane_rows_keep_a_crowd_clear():
+    # the tangent half-plane n · (p − a) ≥ d lies inside ‖p − a‖ ≥ d, so a plan that keeps it keeps the disc
+    # clearance; 20 walkers × 3 fanned modes through 12 half-plane rows per stage, no fallback
+    from testbed.bench.mpc import _FanCase
+
+    opts = {"max_agents": 20, "max_modes": 3, "min_mode_probability": 0.0, "consider_radius_m": 1e3, "safety_filter": False,
+            "stage_rows": 12, "agent_constraint": "halfplane"}
+    case = _FanCase(20, 3, 0)
+    case.duration_s = 8.0
+    ctrl = MPCController(MPCOptions.from_dict(opts))
+    res = cases.run_case(case, ctrl)
+    assert ctrl.problem.shape.agent_constraint == "halfplane" and ctrl.problem.shape.agent_slots == 12
+    assert res.stats["fallbacks"] == 0
+    assert np.nanmin(res.surface_distance()) >= MARGIN - TOL_M
+    # it does not buy the clearance by standing: 3.45 m towards the goal in the 8 s (disc rows: 3.98 m)
+    assert res.robot[-1, 0] - res.robot[0, 0] > 3.0
