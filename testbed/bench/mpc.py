@@ -103,7 +103,8 @@ def bench_mpc(
     solves: int = 30,
     quick: bool = False,
     seed: int = 0,
-    stage_rows: Iterable[int] = (0, 30),
+    stage_rows: Iterable[int] = (0, 12, 30),
+    constraints: Iterable[str] = ("halfplane", "disc"),
     **options: Any,
 ) -> dict[str, Any]:
     """Solve times (ms) per agents × modes × solver; JSON-serialisable.
@@ -117,6 +118,7 @@ def bench_mpc(
         seed: seeds the crowd.
         stage_rows: ``MPCOptions.stage_rows`` values to time for the NLP solvers (0: a row per slot);
             a value is skipped where the configuration has no more slots than rows.
+        constraints: ``MPCOptions.agent_constraint`` forms to time for the NLP solvers.
         options: further ``MPCOptions`` overrides (e.g. ``horizon_steps=15``).
 
     Returns:
@@ -133,13 +135,13 @@ def bench_mpc(
     for n_agents in agents:
         for n_modes in modes:
             for solver in solvers:
-                for n_rows in stage_rows:
-                    if n_rows and (solver == "sampling" or n_rows >= n_agents * n_modes):
-                        continue
+                nlp_variants = [(c, n) for c in constraints for n in stage_rows if not n or n < n_agents * n_modes]
+                for form, n_rows in [("-", 0)] if solver == "sampling" else nlp_variants:
                     bench = _bench_sampling if solver == "sampling" else _bench_solver
+                    variant = {} if solver == "sampling" else {"stage_rows": n_rows, "agent_constraint": form}
                     rows.append({"agents": n_agents, "modes": n_modes, "solver": solver, "slots": n_agents * n_modes,
-                                 "stage_rows": n_rows, **bench(n_agents, n_modes, solver, solves, seed,
-                                                               {**options, "stage_rows": n_rows} if n_rows else options)})
+                                 "stage_rows": n_rows, "constraint": form,
+                                 **bench(n_agents, n_modes, solver, solves, seed, {**options, **variant})})
     base = MPCOptions.from_dict(options)
     return {
         "configs": rows,
@@ -151,10 +153,11 @@ def bench_mpc(
 
 def format_bench(result: dict[str, Any]) -> str:
     """A plain-text table of ``bench_mpc``'s result."""
-    lines = [f"{'agents':>6} {'modes':>5} {'solver':>7} {'rows':>4} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} {'iter':>5} {'fail':>5} {'fallb':>5}"]
+    lines = [f"{'agents':>6} {'modes':>5} {'solver':>7} {'rows':>4} {'form':>9} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} {'iter':>5} {'fail':>5} {'fallb':>5}"]
     for r in result["configs"]:
         lines.append(
-            f"{r['agents']:>6} {r['modes']:>5} {r['solver']:>7} {r.get('stage_rows', 0) or '-':>4} {r['p50_ms']:7.1f} {r['p95_ms']:7.1f} {r['max_ms']:7.1f} "
+            f"{r['agents']:>6} {r['modes']:>5} {r['solver']:>7} {r.get('stage_rows', 0) or '-':>4} {r.get('constraint', '-'):>9} "
+            f"{r['p50_ms']:7.1f} {r['p95_ms']:7.1f} {r['max_ms']:7.1f} "
             f"{r['mean_iter']:5.1f} {r['failure_rate']:5.2f} {r['fallback_rate']:5.2f}"
         )
     return "\n".join(lines)

@@ -63,21 +63,23 @@ class MPCOptions:
     """Options of :class:`testbed.control.mpc.MPCController` (``load_controller('mpc', **options)``).
 
     Structural options (``horizon_steps``, ``step_s``, ``max_agents``, ``max_modes``,
-    ``stage_rows``, ``static_slots``, ``solver``, ``fallback_solver``, ``max_iter``, ``tol``) fix the
+    ``stage_rows``, ``agent_constraint``, ``static_slots``, ``solver``, ``fallback_solver``, ``max_iter``, ``tol``) fix the
     NLP, which is built once and cached per process; everything else only changes its
     parameters.
 
     Attributes:
         horizon_steps: N, number of MPC steps (16 × 0.3 s = 4.8 s, the forecast horizon).
         step_s: MPC step (the forecast's 0.4 s grid is interpolated onto it).
-        max_agents: agents with constraint slots (nearest first); slots = max_agents × max_modes.
+        max_agents: agents with constraint slots (nearest first); slots = max_agents × max_modes
+            (default 20 × 3 through 12 half-plane rows per stage: p95 ≤ 10 ms, README "Solve times").
         max_modes: modes per agent (most likely first) given a slot.
-        stage_rows: agent constraint rows per NLP stage. 0 (default): one row per slot, every slot at
-            every stage. n > 0: n rows, filled at each stage with the n slots nearest the warm-start
+        stage_rows: agent constraint rows per NLP stage. 0: one row per slot, every slot at every
+            stage. n > 0 (default 12): n rows, filled at each stage with the n slots nearest the warm-start
             plan there (``slots.nearest_per_stage``), so the solver's size follows n, not the slots.
-        agent_constraint: ``disc`` (default: ``‖p − a‖ ≥ d``, non-convex) or ``halfplane``: each row is the
-            disc's tangent half-plane facing the warm-start plan at that stage, ``n · (p − a) ≥ d`` (convex,
-            more conservative; the normals are re-linearised every step, as in sequential convex MPC).
+        agent_constraint: ``halfplane`` (default) or ``disc`` (``‖p − a‖ ≥ d``, non-convex). A halfplane row is
+            the disc's tangent half-plane facing the warm-start plan at that stage, ``n · (p − a) ≥ d``: linear,
+            inside the disc's complement (more conservative), re-linearised every step as in sequential convex
+            MPC (``mpc.halfplane_normals``). It takes fewer, cheaper FATROP iterations (12.2 vs 15.7 at 20 × 3).
         static_slots: obstacle-boundary points (nearest to the previous plan) constrained per step.
         consider_radius_m: agents farther than this from the robot get no slot.
         min_mode_probability: modes below this probability get no slot (an agent's most likely mode always does).
@@ -124,10 +126,10 @@ class MPCOptions:
 
     horizon_steps: int = 16
     step_s: float = 0.3
-    max_agents: int = 10
+    max_agents: int = 20
     max_modes: int = 3
-    stage_rows: int = 0
-    agent_constraint: str = "disc"
+    stage_rows: int = 12
+    agent_constraint: str = "halfplane"
     static_slots: int = 12
     consider_radius_m: float = 8.0
     min_mode_probability: float = 0.02

@@ -15,6 +15,9 @@ k's path constraints, and finally stage N's path constraints. Path constraints o
   violated more for the same slack, i.e. the penalty is probability-weighted). Position, distance
   and weight are parameters per row *and stage*, so a row may hold a different agent × mode slot at
   each stage (``MPCOptions.stage_rows``);
+  With ``agent_constraint='halfplane'`` the distance is replaced by ``n_{j,k} · (p_k − a_{j,k})``, ``n`` a unit
+  normal per row and stage (a parameter): the disc's tangent half-plane, a linear row inside the disc's
+  complement (the MPC points it from the agent towards the warm-start plan, ``mpc.halfplane_normals``);
 * obstacle slot i:  ``‖p_k − o_i‖ + s_static,k ≥ d_static``.
 
 Speed, turn rate, acceleration limits and ``s ≥ 0`` are variable bounds. The cost sums, per

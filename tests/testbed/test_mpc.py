@@ -84,12 +84,16 @@ def test_infeasible_start_falls_back_without_exception(mpc):
     assert res.commands[:, 0].max() > 0.5 and (np.diff(gap) >= -1e-6).all() and gap[-1] > gap[0]
 
 
-def test_a_wedged_robot_plans_around_the_standing_agents():
-    never = cases.run_case(cases.wedged_case(), MPCController(MPCOptions(stuck_s=float("inf"))))
+# The disc rows stop the robot 0.22 m from the pair. The halfplane rows let it come to 0.07 m: the tangent
+# half-planes facing a plan that runs between two agents 0.9 m apart are parallel walls either side of it,
+# which do not block the approach (their slack is shared), so the safety filter stops it (one override).
+@pytest.mark.parametrize("form, clearance_m", [("disc", 0.1), ("halfplane", 0.05)])
+def test_a_wedged_robot_plans_around_the_standing_agents(form, clearance_m):
+    never = cases.run_case(cases.wedged_case(), MPCController(MPCOptions(stuck_s=float("inf"), agent_constraint=form)))
     assert not never.reached_goal() and never.stats["detours"] == 0  # stands in front of the gap all episode
-    ctrl = MPCController()
+    ctrl = MPCController(MPCOptions(agent_constraint=form))
     res = cases.run_case(cases.wedged_case(), ctrl)
-    assert res.reached_goal() and ctrl.stats["detours"] >= 1 and res.surface_distance().min() > 0.1
+    assert res.reached_goal() and ctrl.stats["detours"] >= 1 and res.surface_distance().min() > clearance_m
 
 
 def test_solver_failure_counts_and_brakes():
@@ -273,29 +277,43 @@ def test_bench_times_the_stage_rows_beside_a_row_per_slot():
     from testbed.bench.mpc import bench_mpc, format_bench
 
     out = bench_mpc(agents=(2,), modes=(3,), solvers=("fatrop", "sampling"), solves=3, stage_rows=(0, 2, 6))
-    got = [(r["solver"], r["stage_rows"]) for r in out["configs"]]
-    assert got == [("fatrop", 0), ("fatrop", 2), ("sampling", 0)]  # 6 rows >= 6 slots, sampling has no rows
+    got = [(r["solver"], r["constraint"], r["stage_rows"]) for r in out["configs"]]
+    # 6 rows >= 6 slots is skipped; the sampling planner has no rows and no constraint form
+    assert got == [("fatrop", "halfplane", 0), ("fatrop", "halfplane", 2), ("fatrop", "disc", 0), ("fatrop", "disc", 2),
+                   ("sampling", "-", 0)]
     assert all(r["solves"] == 3 and r["p95_ms"] > 0 for r in out["configs"])
     table = [line.split() for line in format_bench(out).splitlines()]
-    assert table[0][3] == "rows" and [row[3] for row in table[1:]] == ["-", "2", "-"]
+    assert table[0][3:5] == ["rows", "form"] and [row[3:5] for row in table[1:]] == [
+        ["-", "halfplane"], ["2", "halfplane"], ["-", "disc"], ["2", "disc"], ["-", "-"]]
 
 
-def test_halfplane_normals_point_from_each_agent_to_the_plan_or_the_robot():
-    from testbed.control.mpc import halfplane_normals
+def test_swept_halfplanes_clear_the_agent_between_samples():
+    from testbed.control.mpc import swept_halfplanes
 
-    agent = np.array([[[0.0, 0.0], [1.5, 1.0], [2.0, 2.0], [1.0, 0.0]],  # slot 0: the robot is outside its disc
-                      [[1.5, 0.0], [3.0, 0.0], [3.0, 0.0], [3.0, 0.0]]])  # slot 1: the robot is inside it now
-    plan = np.array([[3.0, 4.0], [1.5, 1.2], [2.0, 2.0], [1.0, 0.0]])
-    n = halfplane_normals(agent, np.array([0.8, 0.8]), plan, np.array([1.0, 0.0]))
-    np.testing.assert_allclose(n[0, 0], [0.6, 0.8])
-    np.testing.assert_allclose(n[0, 1], [0.0, 1.0])  # also where the plan cuts into the disc (continuous)
-    np.testing.assert_allclose(n[0, 2], [-1 / np.sqrt(5), -2 / np.sqrt(5)])  # plan on the agent: towards the robot
-    np.testing.assert_allclose(n[0, 3], [1.0, 0.0])  # plan, robot and agent coincide
-    np.testing.assert_allclose(n[1], [[-1.0, 0.0]] * 4)  # every step: from the agent towards the robot
+    robot = np.array([-5.0, 0.0])
+    standing = np.zeros((1, 3, 2))
+    plan = np.array([[3.0, 4.0], [3.0, 4.0], [3.0, 4.0]])
+    support, n = swept_halfplanes(standing, np.array([0.8]), plan, robot)
+    np.testing.assert_allclose(n[0], [[0.6, 0.8]] * 3)  # from the agent towards the plan
+    np.testing.assert_allclose(support[0], 0.0, atol=1e-12)
+
+    moving = np.array([[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]])  # 1 m per step along +x
+    plan = np.array([[0.0, 2.0], [3.0, 1.0], [2.0, 1.0]])
+    support, n = swept_halfplanes(moving, np.array([0.8]), plan, robot)
+    # step 2 sweeps x in [0.5, 1.5]; the plan point (3, 1) is nearest its end (1.5, 0)
+    np.testing.assert_allclose(n[0, 1], np.array([1.5, 1.0]) / np.hypot(1.5, 1.0))
+    np.testing.assert_allclose(support[0, 1], [1.5, 0.0])
+    for k, (lo, hi) in enumerate([(-0.5, 0.5), (0.5, 1.5), (1.5, 2.5)]):  # the whole swept segment is behind the plane
+        swept = np.stack([np.linspace(lo, hi, 11), np.zeros(11)], axis=1)
+        assert (swept @ n[0, k] <= support[0, k] @ n[0, k] + 1e-12).all()
+
+    inside = np.array([[[-4.6, 0.0], [-4.0, 0.0], [-3.4, 0.0]]])  # its disc holds the robot at step 1
+    support, n = swept_halfplanes(inside, np.array([0.8]), np.array([[-3.0, 0.0]] * 3), robot)
+    np.testing.assert_allclose(n[0], [[-1.0, 0.0]] * 3)  # every step: towards the robot, not the plan beyond
 
 
 def test_halfplane_rows_keep_a_crowd_clear():
-    # the tangent half-plane n · (p − a) ≥ d lies inside ‖p − a‖ ≥ d, so a plan that keeps it keeps the disc
+    # the half-plane n · (p − a) ≥ d lies inside ‖p − a‖ ≥ d, so a plan that keeps it keeps the disc
     # clearance; 20 walkers × 3 fanned modes through 12 half-plane rows per stage, no fallback
     from testbed.bench.mpc import _FanCase
 
@@ -308,5 +326,5 @@ def test_halfplane_rows_keep_a_crowd_clear():
     assert ctrl.problem.shape.agent_constraint == "halfplane" and ctrl.problem.shape.agent_slots == 12
     assert res.stats["fallbacks"] == 0
     assert np.nanmin(res.surface_distance()) >= MARGIN - TOL_M
-    # it does not buy the clearance by standing: 3.45 m towards the goal in the 8 s (disc rows: 3.98 m)
-    assert res.robot[-1, 0] - res.robot[0, 0] > 3.0
+    # it does not buy the clearance by standing: 3.90 m towards the goal in the 8 s (disc rows: 3.98 m)
+    assert res.robot[-1, 0] - res.robot[0, 0] > 3.5
