@@ -104,7 +104,7 @@ def bench_mpc(
     quick: bool = False,
     seed: int = 0,
     stage_rows: Iterable[int] = (0, 12, 30),
-    constraints: Iterable[str] = ("halfplane", "disc"),
+    constraints: Iterable[str] = ("disc", "halfplane"),
     **options: Any,
 ) -> dict[str, Any]:
     """Solve times (ms) per agents × modes × solver; JSON-serialisable.

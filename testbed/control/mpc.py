@@ -10,8 +10,10 @@ Per step (``act``):
 1. project the robot on the reference path; carrots move along it at ``ref_speed_mps``, each
    with the path's direction there (heading cost);
 2. fill the fixed agent × mode slots (:mod:`testbed.control.slots`) from the forecast,
-   interpolated onto the MPC grid, and the obstacle slots with the boundary points nearest
-   the previous plan;
+   interpolated onto the MPC grid (with ``stage_rows``, each stage's rows go to the slots nearest
+   the warm-start plan there; with ``agent_constraint='halfplane'`` each row is a half-plane that
+   clears the agent's segment swept over the step, facing the plan, :func:`swept_halfplanes`), and
+   the obstacle slots with the boundary points nearest the previous plan;
 3. warm-start from the previous solution shifted by one simulation step (interpolated in
    time), solve with the primary solver (FATROP), on failure with the fallback one (IPOPT);
 4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
@@ -25,7 +27,9 @@ Solver choice (``bench_mpc``, 2-core dev box shared with other jobs, N = 16 × 0
 started, 30 closed-loop solves per row): with 10 agents × 3 modes FATROP took p50 3.9 ms /
 p95 8.2 ms (8.7 iterations) against IPOPT's 37 / 54 ms (15.8 iterations); FATROP is 3–10×
 faster in every configuration, so it is the default and IPOPT (general sparse KKT with MUMPS,
-slower but robust) is the fallback solver.
+slower but robust) is the fallback solver. At 20 × 3 the disc rows (the default) miss 10 ms at p95;
+half-plane rows through 12 rows per stage meet it, but were not adopted (README, "Solve times",
+session 9).
 
 The command sent for the next simulation step is (v, ω) of the plan after ``dt_s``:
 ``v_0 + a_0·dt_s``, ``ω_0 + α_0·dt_s``. All solves run in a frame centred on the robot's

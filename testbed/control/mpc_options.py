@@ -70,16 +70,17 @@ class MPCOptions:
     Attributes:
         horizon_steps: N, number of MPC steps (16 × 0.3 s = 4.8 s, the forecast horizon).
         step_s: MPC step (the forecast's 0.4 s grid is interpolated onto it).
-        max_agents: agents with constraint slots (nearest first); slots = max_agents × max_modes
-            (default 20 × 3 through 12 half-plane rows per stage: p95 ≤ 10 ms, README "Solve times").
+        max_agents: agents with constraint slots (nearest first); slots = max_agents × max_modes.
         max_modes: modes per agent (most likely first) given a slot.
-        stage_rows: agent constraint rows per NLP stage. 0: one row per slot, every slot at every
-            stage. n > 0 (default 12): n rows, filled at each stage with the n slots nearest the warm-start
+        stage_rows: agent constraint rows per NLP stage. 0 (default): one row per slot, every slot at
+            every stage. n > 0: n rows, filled at each stage with the n slots nearest the warm-start
             plan there (``slots.nearest_per_stage``), so the solver's size follows n, not the slots.
-        agent_constraint: ``halfplane`` (default) or ``disc`` (``‖p − a‖ ≥ d``, non-convex). A halfplane row is
-            the disc's tangent half-plane facing the warm-start plan at that stage, ``n · (p − a) ≥ d``: linear,
-            inside the disc's complement (more conservative), re-linearised every step as in sequential convex
-            MPC (``mpc.halfplane_normals``). It takes fewer, cheaper FATROP iterations (12.2 vs 15.7 at 20 × 3).
+        agent_constraint: ``disc`` (default: ``‖p − a‖ ≥ d``, non-convex) or ``halfplane``: each row is a
+            half-plane ``n · (p − a) ≥ d`` that clears the agent's segment swept over the step, facing the
+            warm-start plan (``mpc.swept_halfplanes``): linear, inside the disc's complement, re-linearised every
+            step as in sequential convex MPC. Fewer, cheaper FATROP iterations (20 × 3 through 12 rows: p95
+            0.51× the 10 × 3 disc default's), but on the non-test videos it raised p2t's at-fault contacts
+            (docs/controllers/halfplane.md), so it is not the default.
         static_slots: obstacle-boundary points (nearest to the previous plan) constrained per step.
         consider_radius_m: agents farther than this from the robot get no slot.
         min_mode_probability: modes below this probability get no slot (an agent's most likely mode always does).
@@ -126,10 +127,10 @@ class MPCOptions:
 
     horizon_steps: int = 16
     step_s: float = 0.3
-    max_agents: int = 20
+    max_agents: int = 10
     max_modes: int = 3
-    stage_rows: int = 12
-    agent_constraint: str = "halfplane"
+    stage_rows: int = 0
+    agent_constraint: str = "disc"
     static_slots: int = 12
     consider_radius_m: float = 8.0
     min_mode_probability: float = 0.02

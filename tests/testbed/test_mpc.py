@@ -279,12 +279,12 @@ def test_bench_times_the_stage_rows_beside_a_row_per_slot():
     out = bench_mpc(agents=(2,), modes=(3,), solvers=("fatrop", "sampling"), solves=3, stage_rows=(0, 2, 6))
     got = [(r["solver"], r["constraint"], r["stage_rows"]) for r in out["configs"]]
     # 6 rows >= 6 slots is skipped; the sampling planner has no rows and no constraint form
-    assert got == [("fatrop", "halfplane", 0), ("fatrop", "halfplane", 2), ("fatrop", "disc", 0), ("fatrop", "disc", 2),
+    assert got == [("fatrop", "disc", 0), ("fatrop", "disc", 2), ("fatrop", "halfplane", 0), ("fatrop", "halfplane", 2),
                    ("sampling", "-", 0)]
     assert all(r["solves"] == 3 and r["p95_ms"] > 0 for r in out["configs"])
     table = [line.split() for line in format_bench(out).splitlines()]
     assert table[0][3:5] == ["rows", "form"] and [row[3:5] for row in table[1:]] == [
-        ["-", "halfplane"], ["2", "halfplane"], ["-", "disc"], ["2", "disc"], ["-", "-"]]
+        ["-", "disc"], ["2", "disc"], ["-", "halfplane"], ["2", "halfplane"], ["-", "-"]]
 
 
 def test_swept_halfplanes_clear_the_agent_between_samples():
@@ -328,3 +328,15 @@ def test_halfplane_rows_keep_a_crowd_clear():
     assert np.nanmin(res.surface_distance()) >= MARGIN - TOL_M
     # it does not buy the clearance by standing: 3.90 m towards the goal in the 8 s (disc rows: 3.98 m)
     assert res.robot[-1, 0] - res.robot[0, 0] > 3.5
+
+
+def test_swept_halfplanes_keep_the_oracle_off_a_fast_bikers_line():
+    # little_0_001's 6 m/s biker (biker_track_end_case): it moves 1.8 m per MPC step. Half-planes facing the
+    # plan at the samples alone let the oracle robot stop 0.6 m from its line, where the biker touched it
+    # between two samples (surface distance -0.03 m); the swept segments keep it 0.28 m clear
+    from forecaster.registry import load_forecaster
+
+    rec = cases.case_record(cases.biker_track_end_case(), MPCController(MPCOptions(agent_constraint="halfplane")),
+                            forecaster=load_forecaster("oracle"))
+    assert not rec.contacts and rec.terminated
+    assert np.nanmin(rec.min_dist_agents_m) > 0.2
