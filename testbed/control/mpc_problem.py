@@ -16,8 +16,9 @@ k's path constraints, and finally stage N's path constraints. Path constraints o
   and weight are parameters per row *and stage*, so a row may hold a different agent × mode slot at
   each stage (``MPCOptions.stage_rows``);
   With ``agent_constraint='halfplane'`` the distance is replaced by ``n_{j,k} · (p_k − a_{j,k})``, ``n`` a unit
-  normal per row and stage (a parameter): the disc's tangent half-plane, a linear row inside the disc's
-  complement (the MPC points it from the agent towards the warm-start plan, ``mpc.halfplane_normals``);
+  normal per row and stage (a parameter): a linear row inside the disc's complement (the MPC faces it towards
+  the warm-start plan and puts ``a`` at the far end of the agent's segment swept over the step,
+  ``mpc.swept_halfplanes``);
 * obstacle slot i:  ``‖p_k − o_i‖ + s_static,k ≥ d_static``.
 
 Speed, turn rate, acceleration limits and ``s ≥ 0`` are variable bounds. The cost sums, per
@@ -62,7 +63,7 @@ class ProblemShape:
         max_iter: iteration limit.
         tol: convergence tolerance.
         agent_constraint: ``disc`` (``‖p − a‖ ≥ d``) or ``halfplane`` (``n · (p − a) ≥ d`` with the unit
-            normal ``n`` a parameter: the disc's tangent half-plane facing the warm-start plan; convex).
+            normal ``n`` a parameter: linear, so the agent rows are convex).
     """
 
     horizon_steps: int
