@@ -11,9 +11,7 @@ import sys
 
 import numpy as np
 
-from testbed.bench import mpc as bench
-from testbed.control.mpc import MPCController
-from testbed.control.mpc_options import MPCOptions
+from testbed.bench.mpc import solver_run
 
 VARIANTS = [("10x3 disc (default)", 10, 3, {}), ("20x3 disc, a row per slot", 20, 3, {}),
             ("20x3 halfplane, 12 rows", 20, 3, {"agent_constraint": "halfplane", "stage_rows": 12}),
@@ -23,13 +21,7 @@ VARIANTS = [("10x3 disc (default)", 10, 3, {}), ("20x3 disc, a row per slot", 20
 
 
 def solves(agents: int, modes: int, options: dict, seed: int) -> tuple[list[float], list[int]]:
-    opts = MPCOptions.from_dict({"max_agents": agents, "max_modes": modes, "fallback_solver": "none", "time_budget_s": 10.0,
-                                 "min_mode_probability": 0.0, "consider_radius_m": 1e3, **options})
-    ctrl = MPCController(opts)
-    ctrl.problem  # noqa: B018 - build outside the timed solves
-    case = bench._FanCase(agents, modes, seed)
-    case.duration_s = 30 * case.scenario.dt_s
-    stats = bench.run_case(case, ctrl).stats
+    stats, _ = solver_run(agents, modes, "fatrop", 30, seed, options)
     return stats["solve_times_ms"], stats["iterations"]
 
 

@@ -60,17 +60,26 @@ class _FanCase(Case):
         return Forecast(traj, probs, np.full(m, AGENT_RADIUS_M), np.ones(m, bool), 0.0, FORECAST_DT_S)
 
 
-def _bench_solver(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, options: dict) -> dict[str, Any]:
-    """One MPC row: solver time per step (the NLP solve alone)."""
-    opts = MPCOptions.from_dict({"max_agents": n_agents, "max_modes": n_modes, "solver": solver, "fallback_solver": "none",
-                                 "time_budget_s": 10.0, "min_mode_probability": 0.0, "consider_radius_m": 1e3, **options})
+def solver_run(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, options: dict,
+               crowd: int | None = None) -> tuple[dict[str, Any], float]:
+    """``solves`` closed-loop steps of one MPC in the bench's crowd of ``crowd`` walkers (default ``n_agents``):
+    the controller's raw stats (``solve_times_ms``, ``iterations``, ...) and the NLP's build time in seconds."""
+    opts = MPCOptions.from_dict({"fallback_solver": "none", "time_budget_s": 10.0, "min_mode_probability": 0.0,
+                                 "consider_radius_m": 1e3, **options,
+                                 "max_agents": n_agents, "max_modes": n_modes, "solver": solver})  # the row's own
     ctrl = MPCController(opts)
     t0 = time.perf_counter()
     ctrl.problem  # noqa: B018 - build outside the timed solves
     build_s = time.perf_counter() - t0
-    case = _FanCase(n_agents, n_modes, seed)
+    case = _FanCase(crowd or n_agents, n_modes, seed)
     case.duration_s = solves * case.scenario.dt_s
-    st = run_case(case, ctrl).stats
+    return run_case(case, ctrl).stats, build_s
+
+
+def _bench_solver(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, options: dict,
+                  crowd: int | None = None) -> dict[str, Any]:
+    """One MPC row: solver time per step (the NLP solve alone)."""
+    st, build_s = solver_run(n_agents, n_modes, solver, solves, seed, options, crowd)
     return _times(st["solve_times_ms"]) | {
         "mean_iter": float(np.mean(st["iterations"])), "failure_rate": st["failures"] / max(st["steps"], 1),
         "fallback_rate": float(st["fallback_rate"]), "build_s": round(build_s, 3)}
@@ -96,6 +105,26 @@ def _times(ms: list[float]) -> dict[str, Any]:
             "max_ms": float(t.max())}
 
 
+def _config_rows(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, stage_rows: Iterable[int],
+                 constraints: Iterable[str], default_in_bigger_crowds: bool, options: dict) -> list[dict[str, Any]]:
+    """The rows of one agents × modes × solver configuration: each NLP variant (rows per stage × form), and the
+    default MPC in the same crowd where it has fewer agents than the crowd has walkers."""
+    rows = []
+    nlp_variants = [(c, n) for c in constraints for n in stage_rows if not n or n < n_agents * n_modes]
+    for form, n_rows in [("-", 0)] if solver == "sampling" else nlp_variants:
+        bench = _bench_sampling if solver == "sampling" else _bench_solver
+        variant = {} if solver == "sampling" else {"stage_rows": n_rows, "agent_constraint": form}
+        rows.append({"agents": n_agents, "crowd": n_agents, "modes": n_modes, "solver": solver,
+                     "slots": n_agents * n_modes, "stage_rows": n_rows, "constraint": form,
+                     **bench(n_agents, n_modes, solver, solves, seed, {**options, **variant})})
+    default_agents = MPCOptions.from_dict(options).max_agents
+    if default_in_bigger_crowds and solver != "sampling" and n_agents > default_agents:
+        rows.append({"agents": default_agents, "crowd": n_agents, "modes": n_modes, "solver": solver,
+                     "slots": default_agents * n_modes, "stage_rows": 0, "constraint": "disc",
+                     **_bench_solver(default_agents, n_modes, solver, solves, seed, options, crowd=n_agents)})
+    return rows
+
+
 def bench_mpc(
     agents: Iterable[int] = (1, 5, 10, 20),
     modes: Iterable[int] = (1, 3, 5),
@@ -105,6 +134,7 @@ def bench_mpc(
     seed: int = 0,
     stage_rows: Iterable[int] = (0, 12, 30),
     constraints: Iterable[str] = ("disc", "halfplane"),
+    default_in_bigger_crowds: bool = True,
     **options: Any,
 ) -> dict[str, Any]:
     """Solve times (ms) per agents × modes × solver; JSON-serialisable.
@@ -119,10 +149,13 @@ def bench_mpc(
         stage_rows: ``MPCOptions.stage_rows`` values to time for the NLP solvers (0: a row per slot);
             a value is skipped where the configuration has no more slots than rows.
         constraints: ``MPCOptions.agent_constraint`` forms to time for the NLP solvers.
+        default_in_bigger_crowds: also time the default MPC (``MPCOptions.max_agents`` agents, a disc row per
+            slot) in every crowd of more walkers than it has agents. A denser crowd makes more rows active, so
+            this row tells the cost of the crowd from the cost of the slots.
         options: further ``MPCOptions`` overrides (e.g. ``horizon_steps=15``).
 
     Returns:
-        ``{"configs": [{agents, modes, solver, slots, stage_rows, solves, p50_ms, p95_ms, max_ms, mean_iter,
+        ``{"configs": [{agents, crowd, modes, solver, slots, stage_rows, constraint, solves, p50_ms, p95_ms, max_ms, mean_iter,
         failure_rate, fallback_rate, build_s}], "machine": {...}, "options": {...}, "total_s"}``.
     """
     t_start = time.perf_counter()
@@ -131,17 +164,9 @@ def bench_mpc(
         agents = [a for a in agents if a in (1, 10)] or agents[:1]
         modes = [m for m in modes if m in (1, 3)] or modes[:1]
         solves = min(solves, 10)
-    rows = []
-    for n_agents in agents:
-        for n_modes in modes:
-            for solver in solvers:
-                nlp_variants = [(c, n) for c in constraints for n in stage_rows if not n or n < n_agents * n_modes]
-                for form, n_rows in [("-", 0)] if solver == "sampling" else nlp_variants:
-                    bench = _bench_sampling if solver == "sampling" else _bench_solver
-                    variant = {} if solver == "sampling" else {"stage_rows": n_rows, "agent_constraint": form}
-                    rows.append({"agents": n_agents, "modes": n_modes, "solver": solver, "slots": n_agents * n_modes,
-                                 "stage_rows": n_rows, "constraint": form,
-                                 **bench(n_agents, n_modes, solver, solves, seed, {**options, **variant})})
+    rows = [row for n_agents in agents for n_modes in modes for solver in solvers
+            for row in _config_rows(n_agents, n_modes, solver, solves, seed, stage_rows, constraints,
+                                    default_in_bigger_crowds, options)]
     base = MPCOptions.from_dict(options)
     return {
         "configs": rows,
@@ -153,10 +178,10 @@ def bench_mpc(
 
 def format_bench(result: dict[str, Any]) -> str:
     """A plain-text table of ``bench_mpc``'s result."""
-    lines = [f"{'agents':>6} {'modes':>5} {'solver':>7} {'rows':>4} {'form':>9} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} {'iter':>5} {'fail':>5} {'fallb':>5}"]
+    lines = [f"{'agents':>6} {'crowd':>5} {'modes':>5} {'solver':>7} {'rows':>4} {'form':>9} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} {'iter':>5} {'fail':>5} {'fallb':>5}"]
     for r in result["configs"]:
         lines.append(
-            f"{r['agents']:>6} {r['modes']:>5} {r['solver']:>7} {r.get('stage_rows', 0) or '-':>4} {r.get('constraint', '-'):>9} "
+            f"{r['agents']:>6} {r.get('crowd', r['agents']):>5} {r['modes']:>5} {r['solver']:>7} {r.get('stage_rows', 0) or '-':>4} {r.get('constraint', '-'):>9} "
             f"{r['p50_ms']:7.1f} {r['p95_ms']:7.1f} {r['max_ms']:7.1f} "
             f"{r['mean_iter']:5.1f} {r['failure_rate']:5.2f} {r['fallback_rate']:5.2f}"
         )

@@ -1,0 +1,55 @@
+"""Does FATROP use a dual warm start? (README, "Solve times", session 10.) Each solve is given the previous
+solve's multipliers (``lam_g0``, ``lam_x0``) beside the shifted primal guess, and the FATROP iterations are
+compared with the primal-only warm start on the bench's 5 crowd seeds × 30 solves.
+
+    python docs/bench/fatrop_dual_warm_start.py      # one JSON line per variant and warm start
+"""
+
+import json
+
+import numpy as np
+
+from testbed.bench.mpc import solver_run
+from testbed.control import mpc_problem
+
+
+class _WithDuals:
+    """A CasADi solver Function that also passes the previous call's multipliers as the initial ones."""
+
+    def __init__(self, fn):
+        self.fn, self.duals = fn, {}
+
+    def __call__(self, **kw):
+        out = self.fn(**kw, **self.duals)
+        self.duals = {"lam_g0": out["lam_g"], "lam_x0": out["lam_x"]}
+        return out
+
+    def stats(self):
+        return self.fn.stats()
+
+
+def iterations(agents: int, options: dict, duals: bool) -> list[int]:
+    its = []
+    for seed in range(5):
+        mpc_problem.get_problem.cache_clear()
+        if duals:
+            original = mpc_problem.MPCProblem.__init__
+
+            def init(self, shape, _original=original):
+                _original(self, shape)
+                self.solvers = {k: _WithDuals(v) for k, v in self.solvers.items()}
+
+            mpc_problem.MPCProblem.__init__ = init
+        try:
+            stats, _ = solver_run(agents, 3, "fatrop", 30, seed, options)
+        finally:
+            if duals:
+                mpc_problem.MPCProblem.__init__ = original
+        its += stats["iterations"]
+    return its
+
+
+for name, agents, options in [("10x3 default", 10, {}), ("20x3 r12", 20, {"stage_rows": 12})]:
+    base, warm = iterations(agents, options, False), iterations(agents, options, True)
+    print(json.dumps({"variant": name, "mean_iter_primal": round(float(np.mean(base)), 2),
+                      "mean_iter_primal_dual": round(float(np.mean(warm)), 2), "identical_per_solve": base == warm}))
