@@ -182,7 +182,7 @@ class MPCController(PathTracking):
         heading = self.path.tangent(carrot_s)
         slots = fill_agent_slots(
             robot[:2], observation, forecast, self.t_s, o.agent_slots, o.max_modes, o.consider_radius_m,
-            o.min_mode_probability, self.limits.radius_m, o.safety_margin_m, self.limits.v_max_mps,
+            o.min_mode_probability, self.limits.radius_m, o.safety_margin_m, self.limits.v_max_mps, o.mode_selection,
         )  # fmt: skip
         self.last_slots = slots
         guess = self._guess(robot, observation.time_s, carrot_s)

@@ -11,6 +11,7 @@ from testbed.options import check_ranges, from_options
 
 SOLVERS = ("fatrop", "ipopt")
 AGENT_CONSTRAINTS = ("disc", "halfplane")
+MODE_SELECTIONS = ("probable", "cover")
 
 
 def _range(lo: float, hi: float, lo_open: bool = False) -> tuple[float, float, bool]:
@@ -71,7 +72,10 @@ class MPCOptions:
         horizon_steps: N, number of MPC steps (16 × 0.3 s = 4.8 s, the forecast horizon).
         step_s: MPC step (the forecast's 0.4 s grid is interpolated onto it).
         max_agents: agents with constraint slots (nearest first); slots = max_agents × max_modes.
-        max_modes: modes per agent (most likely first) given a slot.
+        max_modes: modes per agent given a slot (chosen by ``mode_selection``).
+        mode_selection: which of an agent's modes get its slots: ``probable`` (default: the most likely first)
+            or ``cover`` (``slots.covering_modes``: the most likely, then those farthest from the chosen ones
+            weighted by probability; each chosen mode weighted by the probability of the modes nearest it).
         stage_rows: agent constraint rows per NLP stage. 0 (default): one row per slot, every slot at
             every stage. n > 0: n rows, filled at each stage with the n slots nearest the warm-start
             plan there (``slots.nearest_per_stage``), so the solver's size follows n, not the slots.
@@ -129,6 +133,7 @@ class MPCOptions:
     step_s: float = 0.3
     max_agents: int = 10
     max_modes: int = 3
+    mode_selection: str = "probable"
     stage_rows: int = 0
     agent_constraint: str = "disc"
     static_slots: int = 12
@@ -176,6 +181,8 @@ class MPCOptions:
             raise ValueError(f"MPCOptions.solver = {self.solver!r} is out of range; valid: {SOLVERS}")
         if self.agent_constraint not in AGENT_CONSTRAINTS:
             raise ValueError(f"MPCOptions.agent_constraint = {self.agent_constraint!r} is out of range; valid: {AGENT_CONSTRAINTS}")
+        if self.mode_selection not in MODE_SELECTIONS:
+            raise ValueError(f"MPCOptions.mode_selection = {self.mode_selection!r} is out of range; valid: {MODE_SELECTIONS}")
         if self.fallback_solver not in SOLVERS + ("none",):
             raise ValueError(f"MPCOptions.fallback_solver = {self.fallback_solver!r} is out of range; valid: {SOLVERS + ('none',)}")
 

@@ -62,8 +62,10 @@ def fill_agent_slots(
     robot_radius_m: float,
     margin_m: float,
     robot_speed_max_mps: float = 0.0,
+    mode_selection: str = "probable",
 ) -> AgentSlots:
-    """Fill ``n_slots`` agent × mode slots for MPC step times ``t_s`` [N] (seconds from now).
+    """Fill ``n_slots`` agent × mode slots for MPC step times ``t_s`` [N] (seconds from now); each agent's
+    modes are chosen by ``mode_selection`` (:func:`probable_modes` or :func:`covering_modes`).
 
     Long because ranking, assigning and parking the agent × mode slots is one vectorised pass over shared arrays."""
     n = len(t_s)
@@ -121,12 +123,8 @@ def fill_agent_slots(
             probs = np.asarray(forecast.probabilities[i], dtype=float)
             traj_ok = np.isfinite(future[i]).all(axis=(1, 2))
             p = np.where(traj_ok & np.isfinite(probs), probs, -1.0)
-            ranked = np.argsort(-p, kind="stable")
-            p_max = p[ranked[0]]
-            for k in ranked[:max_modes]:
-                if p[k] < 0 or (p[k] < min_probability and k != ranked[0]):
-                    continue
-                picks.append((int(k), float(p[k] / p_max) if p_max > 0 else 1.0, future[i, k]))
+            choose = covering_modes if mode_selection == "cover" else probable_modes
+            picks = [(k, w, future[i, k]) for k, w in choose(p, future[i], max_modes, min_probability)]
         if not picks:  # observed but not (validly) forecast: assume it stays put
             picks = [(-1, 1.0, np.tile(current[i], (n, 1)))]
         for k, w, traj in picks:
@@ -142,6 +140,46 @@ def fill_agent_slots(
             mode[s] = k
             s += 1
     return AgentSlots(positions, clearance, weight, agent, mode)
+
+
+def probable_modes(p: np.ndarray, traj: np.ndarray, max_modes: int, min_probability: float) -> list[tuple[int, float]]:
+    """The ``max_modes`` most probable modes (ties in forecast order), those under ``min_probability`` left
+    out but the first; weights relative to the most probable. ``p`` [K] (negative: unusable mode)."""
+    ranked = np.argsort(-p, kind="stable")
+    p_max = p[ranked[0]]
+    return [(int(k), float(p[k] / p_max) if p_max > 0 else 1.0) for k in ranked[:max_modes]
+            if p[k] >= 0 and (p[k] >= min_probability or k == ranked[0])]
+
+
+def covering_modes(p: np.ndarray, traj: np.ndarray, max_modes: int, min_probability: float) -> list[tuple[int, float]]:
+    """``max_modes`` modes that cover the forecast's spread, not just its peak: the most probable first, then
+    each time the mode with the most probability × distance (mean over the horizon) to the modes already
+    chosen. Every usable mode's probability then goes to its nearest chosen one, and the weights are those
+    merged masses relative to the largest.
+
+    Why: with 20 modes the 3 most probable may hold under half the mass and all lie on one side, so the
+    slots would plan against a part of the forecast (for p2t, not its constant-velocity mode; for cv-noise,
+    the noise-free extrapolation and two samples next to it). ``traj`` [K, N, 2]; ``p`` [K] (negative:
+    unusable)."""
+    usable = p >= 0
+    if not usable.any():
+        return []
+    candidates = usable & (p >= min_probability)
+    first = int(np.argmax(np.where(usable, p, -np.inf)))
+    candidates[first] = True
+    gap = np.linalg.norm(traj[:, None] - traj[None], axis=-1).mean(axis=-1)  # [K, K] mean distance
+    chosen = [first]
+    while len(chosen) < min(max_modes, int(candidates.sum())):
+        score = np.where(candidates, np.maximum(p, 0.0) * gap[:, chosen].min(axis=1), -np.inf)
+        score[chosen] = -np.inf
+        best = int(np.argmax(score))
+        if not np.isfinite(score[best]) or score[best] <= 0:
+            break
+        chosen.append(best)
+    owner = np.argmin(gap[:, chosen], axis=1)  # nearest chosen mode of every mode
+    mass = np.array([np.maximum(p, 0.0)[usable & (owner == j)].sum() for j in range(len(chosen))])
+    top = mass.max()
+    return [(k, float(m / top) if top > 0 else 1.0) for k, m in zip(chosen, mass)]
 
 
 def nearest_per_stage(slots: AgentSlots, plan_xy: np.ndarray, n_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -63,6 +63,32 @@ def test_slots_nearest_first_probable_modes_parked_rest():
     assert few.n_used == 2 and (few.positions[2:] == PARK_OFFSET_M).all() and (few.weight[2:] == 0).all()
 
 
+def _fan(angles_rad: np.ndarray, steps: int = 16) -> np.ndarray:
+    """[K, steps, 2]: straight 1 m/s paths from the origin at the given headings, 0.3 s apart."""
+    t = 0.3 * np.arange(1, steps + 1)
+    return np.stack([np.stack([np.cos(a) * t, np.sin(a) * t], 1) for a in angles_rad])
+
+
+def test_covering_modes_span_the_fan_and_carry_the_merged_mass():
+    from testbed.control.slots import covering_modes, probable_modes
+
+    # 60 % of the mass bunched at +0.3 rad (modes 0-2), 40 % at -0.3 rad (3, 4), and a 1 % mode at -1 rad
+    traj = _fan(np.array([0.30, 0.31, 0.34, -0.30, -0.32, -1.0]))
+    p = np.array([0.2, 0.2, 0.2, 0.2, 0.19, 0.01])
+    assert [k for k, _ in probable_modes(p, traj, 3, 0.02)] == [0, 1, 2]  # all on one side
+    two = covering_modes(p, traj, 2, 0.02)
+    # the peak, then the other side; the rare far mode is not chosen (under min_probability) but its mass goes
+    # to its nearest chosen mode: 0.60 vs 0.40
+    assert [k for k, _ in two] == [0, 3]
+    np.testing.assert_allclose([w for _, w in two], [1.0, 0.40 / 0.60])
+    three = covering_modes(p, traj, 3, 0.02)  # third: the mode farthest × likeliest from {0, 3}: mode 2
+    assert [k for k, _ in three] == [0, 3, 2]
+    np.testing.assert_allclose([w for _, w in three], [1.0, 1.0, 0.5])  # masses 0.4 / 0.4 / 0.2
+    # unusable modes (negative p) are neither chosen nor counted
+    assert [k for k, _ in covering_modes(np.array([0.5, -1, -1, 0.5, -1, -1]), traj, 3, 0.02)] == [0, 3]
+    assert covering_modes(np.full(6, -1.0), traj, 3, 0.02) == []
+
+
 def test_start_walled_off_from_goal_is_not_found():
     """A start inside a closed pocket: a best-effort path exists but ``found`` is False."""
     from testbed.control.global_path import GlobalPlanner, build_cost_grid
