@@ -87,6 +87,8 @@ def test_covering_modes_span_the_fan_and_carry_the_merged_mass():
     # unusable modes (negative p) are neither chosen nor counted
     assert [k for k, _ in covering_modes(np.array([0.5, -1, -1, 0.5, -1, -1]), traj, 3, 0.02)] == [0, 3]
     assert covering_modes(np.full(6, -1.0), traj, 3, 0.02) == []
+    # a one-mode forecast (oracle, cv, static) gets the same slot either way
+    assert covering_modes(np.array([1.0]), traj[:1], 3, 0.02) == probable_modes(np.array([1.0]), traj[:1], 3, 0.02) == [(0, 1.0)]
 
 
 def test_start_walled_off_from_goal_is_not_found():

@@ -223,7 +223,8 @@ def test_load_controller_builds_options_from_scenario_options():
 @pytest.mark.parametrize(
     "field, value",
     [("horizon_steps", 2), ("step_s", 0.0), ("safety_margin_m", -0.1), ("max_modes", 0), ("w_slack", 0.0),
-     ("solver", "qrqp"), ("fallback_solver", "osqp"), ("horizon_steps", 20.0), ("min_mode_probability", float("nan"))],
+     ("solver", "qrqp"), ("fallback_solver", "osqp"), ("horizon_steps", 20.0), ("min_mode_probability", float("nan")),
+     ("mode_selection", "spread"), ("agent_constraint", "cone")],
 )  # fmt: skip
 def test_options_validated(field, value):
     with pytest.raises(ValueError, match=field):
