@@ -106,9 +106,9 @@ def _times(ms: list[float]) -> dict[str, Any]:
 
 
 def _config_rows(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, stage_rows: Iterable[int],
-                 constraints: Iterable[str], default_in_bigger_crowds: bool, options: dict) -> list[dict[str, Any]]:
-    """The rows of one agents × modes × solver configuration: each NLP variant (rows per stage × form), and the
-    default MPC in the same crowd where it has fewer agents than the crowd has walkers."""
+                 constraints: Iterable[str], small_mpc_agents: int, options: dict) -> list[dict[str, Any]]:
+    """The rows of one agents × modes × solver configuration: each NLP variant (rows per stage × form), and an
+    MPC of ``small_mpc_agents`` agents (a disc row per slot) in the same crowd where that crowd has more walkers."""
     rows = []
     nlp_variants = [(c, n) for c in constraints for n in stage_rows if not n or n < n_agents * n_modes]
     for form, n_rows in [("-", 0)] if solver == "sampling" else nlp_variants:
@@ -117,11 +117,11 @@ def _config_rows(n_agents: int, n_modes: int, solver: str, solves: int, seed: in
         rows.append({"agents": n_agents, "crowd": n_agents, "modes": n_modes, "solver": solver,
                      "slots": n_agents * n_modes, "stage_rows": n_rows, "constraint": form,
                      **bench(n_agents, n_modes, solver, solves, seed, {**options, **variant})})
-    default_agents = MPCOptions.from_dict(options).max_agents
-    if default_in_bigger_crowds and solver != "sampling" and n_agents > default_agents:
-        rows.append({"agents": default_agents, "crowd": n_agents, "modes": n_modes, "solver": solver,
-                     "slots": default_agents * n_modes, "stage_rows": 0, "constraint": "disc",
-                     **_bench_solver(default_agents, n_modes, solver, solves, seed, options, crowd=n_agents)})
+    if 0 < small_mpc_agents < n_agents and solver != "sampling":
+        small = {**options, "stage_rows": 0, "agent_constraint": "disc"}
+        rows.append({"agents": small_mpc_agents, "crowd": n_agents, "modes": n_modes, "solver": solver,
+                     "slots": small_mpc_agents * n_modes, "stage_rows": 0, "constraint": "disc",
+                     **_bench_solver(small_mpc_agents, n_modes, solver, solves, seed, small, crowd=n_agents)})
     return rows
 
 
@@ -134,7 +134,7 @@ def bench_mpc(
     seed: int = 0,
     stage_rows: Iterable[int] = (0, 12, 30),
     constraints: Iterable[str] = ("disc", "halfplane"),
-    default_in_bigger_crowds: bool = True,
+    small_mpc_agents: int = 10,
     **options: Any,
 ) -> dict[str, Any]:
     """Solve times (ms) per agents × modes × solver; JSON-serialisable.
@@ -149,8 +149,8 @@ def bench_mpc(
         stage_rows: ``MPCOptions.stage_rows`` values to time for the NLP solvers (0: a row per slot);
             a value is skipped where the configuration has no more slots than rows.
         constraints: ``MPCOptions.agent_constraint`` forms to time for the NLP solvers.
-        default_in_bigger_crowds: also time the default MPC (``MPCOptions.max_agents`` agents, a disc row per
-            slot) in every crowd of more walkers than it has agents. A denser crowd makes more rows active, so
+        small_mpc_agents: also time an MPC of this many agents (a disc row per slot: the 10 × 3 default before
+            session 10) in every crowd of more walkers (0: never). A denser crowd makes more rows active, so
             this row tells the cost of the crowd from the cost of the slots.
         options: further ``MPCOptions`` overrides (e.g. ``horizon_steps=15``).
 
@@ -166,7 +166,7 @@ def bench_mpc(
         solves = min(solves, 10)
     rows = [row for n_agents in agents for n_modes in modes for solver in solvers
             for row in _config_rows(n_agents, n_modes, solver, solves, seed, stage_rows, constraints,
-                                    default_in_bigger_crowds, options)]
+                                    small_mpc_agents, options)]
     base = MPCOptions.from_dict(options)
     return {
         "configs": rows,

@@ -288,18 +288,18 @@ def test_bench_times_the_stage_rows_beside_a_row_per_slot():
         ["-", "disc"], ["2", "disc"], ["-", "halfplane"], ["2", "halfplane"], ["-", "-"]]
 
 
-def test_bench_times_the_default_in_a_crowd_bigger_than_its_slots():
+def test_bench_times_a_smaller_mpc_in_the_same_crowd():
     from testbed.bench.mpc import bench_mpc, format_bench
 
-    # the "default" here has 2 agents: in the 3-walker crowd it gets a row of its own, with the crowd's walkers
+    # a 2-agent MPC gets a row of its own in the 3-walker crowd (not in the 2-walker one)
     out = bench_mpc(agents=(2, 3), modes=(1,), solvers=("fatrop",), solves=3, stage_rows=(0,), constraints=("disc",),
-                    max_agents=2)
+                    small_mpc_agents=2)
     got = [(r["agents"], r["crowd"], r["slots"]) for r in out["configs"]]
     assert got == [(2, 2, 2), (3, 3, 3), (2, 3, 2)]
     table = [line.split() for line in format_bench(out).splitlines()]
     assert table[0][:2] == ["agents", "crowd"] and [row[:2] for row in table[1:]] == [["2", "2"], ["3", "3"], ["2", "3"]]
     no_extra = bench_mpc(agents=(3,), modes=(1,), solvers=("fatrop",), solves=3, stage_rows=(0,), constraints=("disc",),
-                         max_agents=2, default_in_bigger_crowds=False)
+                         small_mpc_agents=0)
     assert [r["agents"] for r in no_extra["configs"]] == [3]
 
 
