@@ -27,9 +27,10 @@ Solver choice (``bench_mpc``, 2-core dev box shared with other jobs, N = 16 × 0
 started, 30 closed-loop solves per row): with 10 agents × 3 modes FATROP took p50 3.9 ms /
 p95 8.2 ms (8.7 iterations) against IPOPT's 37 / 54 ms (15.8 iterations); FATROP is 3–10×
 faster in every configuration, so it is the default and IPOPT (general sparse KKT with MUMPS,
-slower but robust) is the fallback solver. At 20 × 3 the disc rows (the default) miss 10 ms at p95;
-half-plane rows through 12 rows per stage meet it, but were not adopted (README, "Solve times",
-session 9).
+slower but robust) is the fallback solver. The default is 20 agents × 3 modes through 12 disc rows per
+stage (session 10): faster than the earlier 10 × 3 with a row per slot in every bench crowd; a dense crowd
+costs iterations, not the slots (README, "Solve times", session 10). Half-plane rows are faster still, but
+were not adopted (session 9).
 
 The command sent for the next simulation step is (v, ω) of the plan after ``dt_s``:
 ``v_0 + a_0·dt_s``, ``ω_0 + α_0·dt_s``. All solves run in a frame centred on the robot's

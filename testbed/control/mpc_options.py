@@ -71,19 +71,22 @@ class MPCOptions:
     Attributes:
         horizon_steps: N, number of MPC steps (16 × 0.3 s = 4.8 s, the forecast horizon).
         step_s: MPC step (the forecast's 0.4 s grid is interpolated onto it).
-        max_agents: agents with constraint slots (nearest first); slots = max_agents × max_modes.
+        max_agents: agents with constraint slots (nearest first); slots = max_agents × max_modes. 20 since
+            session 10 (10 before), through ``stage_rows`` = 12 rows per stage.
         max_modes: modes per agent given a slot (chosen by ``mode_selection``).
         mode_selection: which of an agent's modes get its slots: ``probable`` (default: the most likely first)
             or ``cover`` (``slots.covering_modes``: the most likely, then those farthest from the chosen ones
             weighted by probability; each chosen mode weighted by the probability of the modes nearest it).
-        stage_rows: agent constraint rows per NLP stage. 0 (default): one row per slot, every slot at
-            every stage. n > 0: n rows, filled at each stage with the n slots nearest the warm-start
-            plan there (``slots.nearest_per_stage``), so the solver's size follows n, not the slots.
+        stage_rows: agent constraint rows per NLP stage. 0: one row per slot, every slot at every stage
+            (the default before session 10). n > 0 (default 12): n rows, filled at each stage with the n slots
+            nearest the warm-start plan there (``slots.nearest_per_stage``), so the solver's size follows n,
+            not the slots. 20 × 3 through 12 rows is faster than the old 10 × 3 with a row per slot in every
+            bench crowd and matched it in the loop (README, "Solve times", session 10).
         agent_constraint: ``disc`` (default: ``‖p − a‖ ≥ d``, non-convex) or ``halfplane``: each row is a
             half-plane ``n · (p − a) ≥ d`` that clears the agent's segment swept over the step, facing the
             warm-start plan (``mpc.swept_halfplanes``): linear, inside the disc's complement, re-linearised every
             step as in sequential convex MPC. Fewer, cheaper FATROP iterations (20 × 3 through 12 rows: p95
-            0.51× the 10 × 3 disc default's), but on the non-test videos it raised p2t's at-fault contacts
+            0.51× the session-9 10 × 3 disc default's), but on the non-test videos it raised p2t's at-fault contacts
             (docs/controllers/halfplane.md), so it is not the default.
         static_slots: obstacle-boundary points (nearest to the previous plan) constrained per step.
         consider_radius_m: agents farther than this from the robot get no slot.
@@ -131,10 +134,10 @@ class MPCOptions:
 
     horizon_steps: int = 16
     step_s: float = 0.3
-    max_agents: int = 10
+    max_agents: int = 20
     max_modes: int = 3
     mode_selection: str = "probable"
-    stage_rows: int = 0
+    stage_rows: int = 12
     agent_constraint: str = "disc"
     static_slots: int = 12
     consider_radius_m: float = 8.0
