@@ -6,7 +6,7 @@ agent's logged position to the nearest of those modes, and prints its mean and 9
 over the rows both runs have (the same episode, forecast step and agent: replayed agents are the same in both, so
 the two forecasters are scored on the very same futures).
 
-    python docs/p2t_classes/slot_mode_error.py RUN_A RUN_B
+    python docs/p2t_classes/slot_mode_error.py RUN_A RUN_B [FORECASTER_A FORECASTER_B]   # one run dir twice is fine
 """
 
 import sys
@@ -20,12 +20,16 @@ from testbed.runs.results import read_records
 LEADS = (1, 3, 5, 8, 12)  # forecast steps shown (0.4 s each)
 
 
-def nearest_mode_errors(run: str) -> dict[tuple, tuple[str, np.ndarray]]:
+def nearest_mode_errors(run: str, forecaster: str | None = None) -> dict[tuple, tuple[str, np.ndarray]]:
     """(scenario, forecast step, agent id) -> (class, [12] distance in m from the truth to the nearest recorded
-    mode, NaN past the record's end)."""
+    mode, NaN past the record's end), for one forecaster's records (None: the run's only one)."""
     out: dict[tuple, tuple[str, np.ndarray]] = {}
-    for rec in read_records(run):
-        if rec.status != "ok":
+    records = [r for r in read_records(run) if r.status == "ok"]
+    names = {r.meta["forecaster"] for r in records}
+    if forecaster is None and len(names) > 1:
+        raise SystemExit(f"{run} holds {sorted(names)}: name the forecaster of each run")
+    for rec in records:
+        if forecaster is not None and rec.meta["forecaster"] != forecaster:
             continue
         ar = np.load(f"{rec.run_dir}/{rec.arrays_file}")
         stride = int(round(FORECAST_DT_S / rec.dt_s))
@@ -44,15 +48,18 @@ def nearest_mode_errors(run: str) -> dict[tuple, tuple[str, np.ndarray]]:
 
 
 def _cells(err: np.ndarray) -> str:
-    idx = [h - 1 for h in LEADS]
-    both = np.isfinite(err[:, idx])
-    mean = " / ".join(f"{np.mean(err[both[:, i], h]):.2f}" for i, h in enumerate(idx))
-    p90 = " / ".join(f"{np.quantile(err[both[:, i], h], 0.9):.2f}" for i, h in enumerate(idx))
-    return f"{mean} | {p90}"
+    """Mean and p90 at the ``LEADS`` over the rows whose truth reaches that lead ('-' where none does)."""
+    means, p90s = [], []
+    for h in (h - 1 for h in LEADS):
+        col = err[np.isfinite(err[:, h]), h]
+        means.append(f"{col.mean():.2f}" if col.size else "-")
+        p90s.append(f"{np.quantile(col, 0.9):.2f}" if col.size else "-")
+    return f"{' / '.join(means)} | {' / '.join(p90s)}"
 
 
 if __name__ == "__main__":
-    a, b = nearest_mode_errors(sys.argv[1]), nearest_mode_errors(sys.argv[2])
+    names = sys.argv[3:5] if len(sys.argv) > 4 else (None, None)
+    a, b = nearest_mode_errors(sys.argv[1], names[0]), nearest_mode_errors(sys.argv[2], names[1])
     shared = sorted(set(a) & set(b))
     by_class: dict[str, list[tuple]] = defaultdict(list)
     for key in shared:
@@ -62,5 +69,5 @@ if __name__ == "__main__":
     print(f"| class | rows | run | mean at {leads} s | p90 |")
     print("|---|---|---|---|---|")
     for cls, keys in sorted(by_class.items()):
-        for name, run in ((sys.argv[1], a), (sys.argv[2], b)):
+        for name, run in ((names[0] or sys.argv[1], a), (names[1] or sys.argv[2], b)):
             print(f"| {cls} | {len(keys)} | {name} | {_cells(np.array([run[k][1] for k in keys]))} |")
