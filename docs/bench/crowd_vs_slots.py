@@ -2,8 +2,9 @@
 (README, "Solve times", session 10). Pooled over the bench's 5 crowd seeds × 30 closed-loop solves each.
 
     python docs/bench/crowd_vs_slots.py                      # the session-10 rows, one JSON line each
-    python docs/bench/crowd_vs_slots.py '[[20, 10, {}]]'     # [crowd walkers, MPC agents, MPCOptions overrides]
+    python docs/bench/crowd_vs_slots.py '[[20, 10, {"stage_rows": 0}]]'   # [crowd walkers, MPC agents, MPCOptions overrides]
 
+Rows per stage default to the MPC default (12 since session 10); `{"stage_rows": 0}` is a row per slot.
 Iteration counts do not depend on the machine's load; the millisecond columns do.
 """
 
@@ -14,7 +15,8 @@ import numpy as np
 
 from testbed.bench.mpc import solver_run
 
-ROWS = [[10, 10, {}], [20, 10, {}], [20, 20, {"stage_rows": 12}], [20, 20, {"stage_rows": 30}], [20, 20, {}],
+ROWS = [[10, 10, {"stage_rows": 0}], [20, 10, {"stage_rows": 0}], [20, 20, {"stage_rows": 12}], [20, 20, {"stage_rows": 30}],
+        [20, 20, {"stage_rows": 0}],
         [20, 20, {"stage_rows": 12, "w_proximity": 0.0}], [20, 20, {"stage_rows": 12, "w_heading": 0.0}],
         [20, 20, {"stage_rows": 12, "w_slack": 100.0}]]
 

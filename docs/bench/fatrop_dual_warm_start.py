@@ -49,7 +49,7 @@ def iterations(agents: int, options: dict, duals: bool) -> list[int]:
     return its
 
 
-for name, agents, options in [("10x3 default", 10, {}), ("20x3 r12", 20, {"stage_rows": 12})]:
+for name, agents, options in [("10x3, a row per slot (the default until session 10)", 10, {"stage_rows": 0}), ("20x3 r12", 20, {"stage_rows": 12})]:
     base, warm = iterations(agents, options, False), iterations(agents, options, True)
     print(json.dumps({"variant": name, "mean_iter_primal": round(float(np.mean(base)), 2),
                       "mean_iter_primal_dual": round(float(np.mean(warm)), 2), "identical_per_solve": base == warm}))

@@ -14,14 +14,14 @@ from testbed.bench.mpc import _bench_solver
 
 # (label, agents, modes, MPCOptions overrides, extra FATROP options)
 SETTINGS = [
-    ("10x3", 10, 3, {}, {}),
-    ("20x3", 20, 3, {}, {}),
+    ("10x3", 10, 3, {"stage_rows": 0}, {}),
+    ("20x3", 20, 3, {"stage_rows": 0}, {}),
     ("20x3 rows30", 20, 3, {"stage_rows": 30}, {}),
-    ("20x3 tol1e-3", 20, 3, {"tol": 1e-3}, {}),
+    ("20x3 tol1e-3", 20, 3, {"stage_rows": 0, "tol": 1e-3}, {}),
     ("20x3 rows30 tol1e-3", 20, 3, {"stage_rows": 30, "tol": 1e-3}, {}),
-    ("20x3 acc1e-3/2", 20, 3, {}, {"tol_acceptable": 1e-3, "acceptable_iter": 2}),
+    ("20x3 acc1e-3/2", 20, 3, {"stage_rows": 0}, {"tol_acceptable": 1e-3, "acceptable_iter": 2}),
     ("20x3 rows30 acc1e-3/2", 20, 3, {"stage_rows": 30}, {"tol_acceptable": 1e-3, "acceptable_iter": 2}),
-    ("20x3 mu1e-1", 20, 3, {}, {"mu_init": 1e-1}),
+    ("20x3 mu1e-1", 20, 3, {"stage_rows": 0}, {"mu_init": 1e-1}),
 ]
 
 

@@ -13,7 +13,8 @@ import numpy as np
 
 from testbed.bench.mpc import solver_run
 
-VARIANTS = [("10x3 disc (default)", 10, 3, {}), ("20x3 disc, a row per slot", 20, 3, {}),
+VARIANTS = [("10x3 disc (session-9 default)", 10, 3, {"stage_rows": 0}),
+            ("20x3 disc, a row per slot", 20, 3, {"stage_rows": 0}),
             ("20x3 halfplane, 12 rows", 20, 3, {"agent_constraint": "halfplane", "stage_rows": 12}),
             ("20x3 halfplane, 20 rows", 20, 3, {"agent_constraint": "halfplane", "stage_rows": 20}),
             ("20x3 halfplane, 30 rows", 20, 3, {"agent_constraint": "halfplane", "stage_rows": 30}),

@@ -11,11 +11,11 @@ import numpy as np
 
 from testbed.bench.mpc import _bench_solver
 
-VARIANTS = [("10x3 default", 10, {}), ("20x3 r12", 20, {"stage_rows": 12}),
+VARIANTS = [("10x3 session-8 default", 10, {"stage_rows": 0}), ("20x3 r12", 20, {"stage_rows": 12}),
             ("20x3 r12 min_slack_weight 0.1", 20, {"stage_rows": 12, "min_slack_weight": 0.1}),
             ("20x3 r12 w_slack 100", 20, {"stage_rows": 12, "w_slack": 100.0}),
             ("20x3 r12 w_slack 300", 20, {"stage_rows": 12, "w_slack": 300.0}),
-            ("10x3 w_slack 100", 10, {"w_slack": 100.0})]
+            ("10x3 w_slack 100", 10, {"stage_rows": 0, "w_slack": 100.0})]
 
 for name, agents, options in VARIANTS:
     rows = [_bench_solver(agents, 3, "fatrop", 30, seed, options) for seed in range(5)]

@@ -1,6 +1,6 @@
 """The headline crossings with the MPC's slots filled by ``mode_selection='cover'`` (``slots.covering_modes``: the
 modes that span each agent's forecast, weighted by the probability nearest them) instead of the most probable
-ones: session 10's experiment (README, "Which modes the MPC plans against"). Same placement and seeds as
+ones: session 10's experiment (docs/p2t_classes/README.md, "Session 10"). Same placement and seeds as
 scenarios/sdd_crossings.py."""
 
 from __future__ import annotations
