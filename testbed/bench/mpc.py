@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import platform
 import time
+from dataclasses import replace
 from typing import Any, Iterable
 
 import numpy as np
@@ -20,6 +21,7 @@ from testbed.control.base import Forecast
 from testbed.runs.cases import AGENT_RADIUS_M, FORECAST_DT_S, FORECAST_STEPS, Case, bimodal_case, plaza_scene, run_case
 from testbed.control.mpc import MPCController
 from testbed.control.mpc_options import MPCOptions
+from testbed.control.mpc_problem import MPCProblem, SolveResult, get_problem
 from testbed.scenario.spec import RobotLimits
 from testbed.scenario.spec import Scenario
 
@@ -60,10 +62,25 @@ class _FanCase(Case):
         return Forecast(traj, probs, np.full(m, AGENT_RADIUS_M), np.ones(m, bool), 0.0, FORECAST_DT_S)
 
 
+class _RecordingProblem:
+    """An ``MPCProblem`` that keeps every solve's inputs (w0, p, lbx, ubx), to solve them again elsewhere."""
+
+    def __init__(self, problem: MPCProblem, record: list):
+        self._problem, self._record = problem, record
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._problem, name)
+
+    def solve(self, solver: str, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> SolveResult:
+        self._record.append((w0.copy(), p.copy(), lbx.copy(), ubx.copy()))
+        return self._problem.solve(solver, w0, p, lbx, ubx)
+
+
 def solver_run(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, options: dict,
-               crowd: int | None = None) -> tuple[dict[str, Any], float]:
+               crowd: int | None = None, record: list | None = None) -> tuple[dict[str, Any], float]:
     """``solves`` closed-loop steps of one MPC in the bench's crowd of ``crowd`` walkers (default ``n_agents``):
-    the controller's raw stats (``solve_times_ms``, ``iterations``, ...) and the NLP's build time in seconds."""
+    the controller's raw stats (``solve_times_ms``, ``iterations``, ...) and the NLP's build time in seconds.
+    ``record``: a list that receives every solve's (w0, p, lbx, ubx)."""
     opts = MPCOptions.from_dict({"fallback_solver": "none", "time_budget_s": 10.0, "min_mode_probability": 0.0,
                                  "consider_radius_m": 1e3, **options,
                                  "max_agents": n_agents, "max_modes": n_modes, "solver": solver})  # the row's own
@@ -71,9 +88,40 @@ def solver_run(n_agents: int, n_modes: int, solver: str, solves: int, seed: int,
     t0 = time.perf_counter()
     ctrl.problem  # noqa: B018 - build outside the timed solves
     build_s = time.perf_counter() - t0
+    if record is not None:
+        ctrl._problem = _RecordingProblem(ctrl.problem, record)
     case = _FanCase(crowd or n_agents, n_modes, seed)
     case.duration_s = solves * case.scenario.dt_s
     return run_case(case, ctrl).stats, build_s
+
+
+def bench_jit(n_agents: int = 20, n_modes: int = 3, stage_rows: int = 12, seeds: int = 2, solves: int = 30,
+              repeats: int = 5) -> dict[str, Any]:
+    """The JIT-compiled FATROP against the uncompiled one on the very same NLPs: the bench crowd's closed-loop
+    solves (``seeds`` × ``solves``) are recorded, then each is solved ``repeats`` times by both, interleaved, and
+    its median time kept. Returns p50 / p95 of both, the median per-solve ratio, whether every solution was
+    identical, and the compiled solver's load-or-compile time (its cache file is reused across runs)."""
+    record: list = []
+    for seed in range(seeds):
+        solver_run(n_agents, n_modes, "fatrop", solves, seed, {"stage_rows": stage_rows}, record=record)
+    shape = MPCController(MPCOptions(max_agents=n_agents, max_modes=n_modes, stage_rows=stage_rows,
+                                     fallback_solver="none")).shape
+    plain = get_problem(shape)
+    t0 = time.perf_counter()
+    compiled = get_problem(replace(shape, jit=True))
+    build_s = time.perf_counter() - t0
+    t_plain, t_jit, same = [], [], True
+    for w0, p, lbx, ubx in record:
+        runs = [(plain.solve("fatrop", w0, p, lbx, ubx), compiled.solve("fatrop", w0, p, lbx, ubx)) for _ in range(repeats)]
+        t_plain.append(1e3 * float(np.median([a.seconds for a, _ in runs])))
+        t_jit.append(1e3 * float(np.median([b.seconds for _, b in runs])))
+        same &= bool(np.array_equal(runs[0][0].w, runs[0][1].w, equal_nan=True))
+    a, b = np.asarray(t_plain), np.asarray(t_jit)
+    return {"agents": n_agents, "modes": n_modes, "stage_rows": stage_rows, "solves": len(record),
+            "plain_p50_ms": float(np.percentile(a, 50)), "plain_p95_ms": float(np.percentile(a, 95)),
+            "jit_p50_ms": float(np.percentile(b, 50)), "jit_p95_ms": float(np.percentile(b, 95)),
+            "ratio_median": float(np.median(b / a)), "identical": same, "jit_build_s": round(build_s, 2),
+            "jit_file": str(compiled.jit_file) if compiled.jit_file else None}
 
 
 def _bench_solver(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, options: dict,

@@ -47,7 +47,7 @@ from testbed.control.base import ControlObservation, ControllerStats, Forecast
 from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
-from testbed.control.safety import AgentTracker, SafetyFilter
+from testbed.control.safety import SafetyFilter
 from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots, stage_order
 from testbed.scenario.spec import RobotLimits
 
@@ -69,14 +69,14 @@ class MPCController(PathTracking):
         o = self.options
         solvers = (o.solver,) + ((o.fallback_solver,) if o.fallback_solver not in ("none", o.solver) else ())
         self.shape = ProblemShape(o.horizon_steps, o.step_s, o.agent_rows, o.static_slots, solvers, o.max_iter, o.tol,
-                                  o.agent_constraint)
+                                  o.agent_constraint, o.jit)
         self.t_s = o.step_s * np.arange(1, o.horizon_steps + 1)
         self._problem: MPCProblem | None = None
         self.limits = RobotLimits()
         self.dt_s = 0.1
         self._init_path_tracking()
         self.safety = SafetyFilter.from_options(o)
-        self._tracker = AgentTracker()
+        self._tracker = self.safety.tracker()
         self._reset_state()
 
     # ---------------------------------------------------------------- episode

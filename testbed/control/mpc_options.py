@@ -56,6 +56,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "safety_unknown_speed_mps": _range(0.0, 20.0),
     "safety_max_jitter_m": _range(0.0, 5.0),
     "safety_jitter_deadband_m": _range(0.0, 5.0),
+    "safety_unknown_for_s": _range(0.0, 10.0),
 }
 
 
@@ -64,7 +65,8 @@ class MPCOptions:
     """Options of :class:`testbed.control.mpc.MPCController` (``load_controller('mpc', **options)``).
 
     Structural options (``horizon_steps``, ``step_s``, ``max_agents``, ``max_modes``,
-    ``stage_rows``, ``agent_constraint``, ``static_slots``, ``solver``, ``fallback_solver``, ``max_iter``, ``tol``) fix the
+    ``stage_rows``, ``agent_constraint``, ``static_slots``, ``solver``, ``fallback_solver``, ``max_iter``, ``tol``,
+    ``jit``) fix the
     NLP, which is built once and cached per process; everything else only changes its
     parameters.
 
@@ -98,6 +100,10 @@ class MPCOptions:
         fallback_solver: tried when the primary one fails: ``ipopt``, ``fatrop`` or ``none``.
         max_iter: iteration limit of each solver.
         tol: solver convergence tolerance.
+        jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
+            under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.7× the solve time, after a one-off
+            compile of ~35 s per shape and machine (``mpc_problem``). Off by default, so a fresh machine (or CI)
+            never waits for compiles; turn it on for long sweeps.
         time_budget_s: wall-clock budget of one step's solves; a solve over it counts as late and the
             brake fallback acts (the solution still warm-starts the next step). Default ``inf`` (off):
             a wall-clock rule makes episodes depend on machine load, so a sweep would not reproduce;
@@ -130,6 +136,9 @@ class MPCOptions:
             step it is first seen (its velocity is not yet known); 0 treats it as standing still.
         safety_max_jitter_m: cap of the filter's margin for an agent's observed jitter (0: no jitter margin).
         safety_jitter_deadband_m: only the jitter above this counts (0.3 m: SDD's usual box wobble; 0: all of it).
+        safety_unknown_for_s: how long after it appears an agent without a forecast counts as moving at
+            ``safety_unknown_speed_mps`` in any direction (0.1 s: its first step only; 0.4 s, the forecast period:
+            until a forecast can hold it).
     """
 
     horizon_steps: int = 16
@@ -149,6 +158,7 @@ class MPCOptions:
     fallback_solver: str = "ipopt"
     max_iter: int = 100
     tol: float = 1e-4
+    jit: bool = False
     time_budget_s: float = math.inf
     infeasible_slack_m: float = 0.15
     grid_cell_m: float = 0.2
@@ -173,6 +183,7 @@ class MPCOptions:
     safety_unknown_speed_mps: float = SafetyFilter.unknown_speed_mps
     safety_max_jitter_m: float = SafetyFilter.max_jitter_margin_m
     safety_jitter_deadband_m: float = SafetyFilter.jitter_deadband_m
+    safety_unknown_for_s: float = SafetyFilter.unknown_for_s
 
     def __post_init__(self) -> None:
         for name in ("horizon_steps", "max_agents", "max_modes", "stage_rows", "static_slots", "max_iter"):

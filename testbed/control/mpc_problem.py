@@ -30,20 +30,35 @@ with (a, α) held over ``step_s``.
 
 Everything that changes per step is a parameter (``p``), so the NLP is built once; solvers
 are cached per shape in the process (:func:`get_problem`).
+
+With ``ProblemShape.jit`` the primary solver's functions (cost, constraints and their derivatives) are
+compiled to C by CasADi's JIT (gcc ``-O1``) instead of run by CasADi's SX virtual machine. The compiled
+solver is saved, binary embedded, under ``$LOOPCAST_CACHE/mpc/`` keyed by a digest of the NLP itself and the
+solver options, so a shape compiles once per machine (~35 s at 20 × 3 through 12 rows) and later processes
+load it in ~0.2 s. The solutions are the same to the last bit (the same operations in the same order); the
+solve takes ~0.7× the time (README, "Solve times", session 11).
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
+import logging
+import os
+import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from forecaster.data.root import cache_root
 from testbed.scenario.spec import RobotLimits
 
+log = logging.getLogger(__name__)
 NX = 5
+JIT_FLAGS = ("-O1",)  # -O1: 0.71x the SX VM's solve time; -O2 0.71x at twice the compile time; -O0 0.94x
 WEIGHT_NAMES = (
     "w_track", "w_terminal", "w_heading", "w_accel", "w_alpha", "w_omega", "w_proximity",
     "proximity_length_m", "w_slack", "w_static_slack", "min_slack_weight",
@@ -64,6 +79,7 @@ class ProblemShape:
         tol: convergence tolerance.
         agent_constraint: ``disc`` (``‖p − a‖ ≥ d``) or ``halfplane`` (``n · (p − a) ≥ d`` with the unit
             normal ``n`` a parameter: linear, so the agent rows are convex).
+        jit: compile the primary solver's functions to C (cached on disk; see the module docstring).
     """
 
     horizon_steps: int
@@ -74,6 +90,7 @@ class ProblemShape:
     max_iter: int = 100
     tol: float = 1e-4
     agent_constraint: str = "disc"
+    jit: bool = False
 
 
 @dataclass(frozen=True)
@@ -175,8 +192,13 @@ class MPCProblem:
         self.ubg = np.where(np.asarray(eq), 0.0, np.inf)
         nlp = {"x": w_all, "p": p_all, "f": cost, "g": g_all}
         self.solvers: dict[str, ca.Function] = {}
-        for name in shape.solvers:
-            self.solvers[name] = ca.nlpsol(f"mpc_{name}", name, nlp, _solver_options(name, shape, eq))
+        self.jit_file: Path | None = None  # the compiled primary solver's cache file, when ``shape.jit``
+        for i, name in enumerate(shape.solvers):
+            options = _solver_options(name, shape, eq)
+            if shape.jit and i == 0:
+                self.solvers[name], self.jit_file = _compiled_solver(name, nlp, options)
+            else:
+                self.solvers[name] = ca.nlpsol(f"mpc_{name}", name, nlp, options)
         self.build_s = time.perf_counter() - t0
 
     # ---- packing helpers
@@ -258,6 +280,33 @@ def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dic
             },
         }
     raise ValueError(f"unknown solver {name!r}; valid: ('fatrop', 'ipopt')")
+
+
+def _compiled_solver(name: str, nlp: dict, options: dict) -> tuple[ca.Function, Path | None]:
+    """The JIT-compiled ``nlpsol``, loaded from ``$LOOPCAST_CACHE/mpc/`` or compiled and saved there (written to a
+    temporary file and renamed, so parallel workers never read half a file). Without a working C compiler the
+    uncompiled solver is returned (logged once per shape) and the file is None."""
+    fn = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
+    key = hashlib.sha1(f"{ca.__version__}|{JIT_FLAGS}|{sorted(options.items())!r}|{fn.serialize()}".encode()).hexdigest()[:16]
+    path = cache_root() / "mpc" / f"mpc_{name}_{key}.casadi"
+    if path.exists():
+        try:
+            return ca.Function.load(str(path)), path
+        except RuntimeError as err:  # a file from another platform or a broken write: compile again
+            log.warning("MPC: cannot load the compiled solver %s (%s); compiling it again", path, err)
+    jit = {"jit": True, "compiler": "shell", "jit_serialize": "embed",
+           "jit_options": {"flags": list(JIT_FLAGS), "verbose": False}}
+    try:
+        solver = ca.nlpsol(f"mpc_{name}", name, nlp, {**options, **jit})
+    except RuntimeError as err:
+        log.warning("MPC: JIT compilation failed (%s); using the uncompiled solver", str(err).splitlines()[-1][:200])
+        return ca.nlpsol(f"mpc_{name}", name, nlp, options), None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    os.close(fd)
+    solver.save(tmp)
+    os.replace(tmp, path)
+    return solver, path
 
 
 @functools.lru_cache(maxsize=16)

@@ -49,7 +49,10 @@ class AgentTracker:
     * **First sight.** In the step an agent appears the world cannot give its velocity (there is no
       previous position; it reports 0), and a biker appearing 3 m away at 4.5 m/s can only be avoided by
       braking in that very step (quad_0 in the 1000-episode headline). Agents present at the episode's
-      first step count as known: their velocity comes from the logged history.
+      first step count as known: their velocity comes from the logged history. An agent stays "first
+      sight" (velocity unknown) for ``unknown_for_s`` after it appears: the default 0.1 s is that one step;
+      ``safety_unknown_for_s`` = 0.4 s (the forecast period) keeps it unknown until a forecast can hold it, as
+      one 0.1 s difference of a wobbling SDD box is no velocity (README, session 11).
     * **Jitter.** The largest second difference |p(k) − 2 p(k−1) + p(k−2)| of the agent's observed
       positions over the last ``window_s``. SDD's hand-drawn boxes wobble: over 2 s this is ~0.2 m
       for the median walker or biker (0.1 s steps), and up to 0.7 m (p90) / 1.4 m (p99) for nexus_5's car boxes, which jump
@@ -58,12 +61,14 @@ class AgentTracker:
       (``SafetyFilter.jitter_deadband_m``). It says how noisy the agent's track is, not where it goes, so
       it does not lend a forecaster the observed velocity."""
 
-    def __init__(self, window_s: float = 2.0) -> None:
+    def __init__(self, window_s: float = 2.0, unknown_for_s: float = 0.1) -> None:
         self.window_s = window_s
+        self.unknown_for_s = unknown_for_s
         self.reset()
 
     def reset(self) -> None:
         self._started = False
+        self._new_since: dict[int, float] = {}  # id -> time it appeared (agents that appeared after the start)
         self._track: dict[int, tuple[float, np.ndarray, np.ndarray | None]] = {}  # id -> (t, p(k-1), p(k-2))
         self._jumps: dict[int, list[tuple[float, float]]] = {}  # id -> [(t, second difference m)]
 
@@ -78,7 +83,9 @@ class AgentTracker:
             if a < 0 or not np.isfinite(pos[i]).all():
                 continue
             last = self._track.get(a)
-            first[i] = self._started and last is None
+            if self._started and last is None and a not in self._new_since:
+                self._new_since[a] = now
+            first[i] = a in self._new_since and now - self._new_since[a] < self.unknown_for_s - 0.5 * dt_s
             consecutive = last is not None and abs(now - last[0] - dt_s) < 0.5 * dt_s
             jumps = [j for j in self._jumps.get(a, []) if j[0] > now - self.window_s]
             if consecutive and last[2] is not None:
@@ -93,7 +100,8 @@ class AgentTracker:
 @dataclass(frozen=True)
 class SafetyFilter:
     """Attributes: probability_floor (modes below it are ignored; each agent's most likely mode never is),
-    horizon_s (roll-out length), margin_m (added to the disc radii), enabled.
+    horizon_s (roll-out length), margin_m (added to the disc radii), unknown_for_s (how long after it appears an
+    agent's velocity counts as unknown: the controller's ``AgentTracker`` rule), enabled.
 
     ``probability_floor`` is 0 by default: every forecast mode is checked. A floor treats forecasters
     unequally: ``cv-noise``'s 20 equal modes are all "the most likely" and were all checked at 0.1,
@@ -108,8 +116,9 @@ class SafetyFilter:
     The speed is the larger of the observed one and the fastest step of its modes.
 
     An observed agent without a forecast moves at its observed velocity (reach grown the same way); in the
-    step it is first seen (``first_sight``) it may move at ``unknown_speed_mps`` in any direction (8
-    headings): the filter then lets the robot go on only if it could still brake clear of such an agent. Each agent's
+    step it is first seen (``first_sight``; for ``unknown_for_s``, the tracker's rule) it may move at ``unknown_speed_mps``
+    in any direction (8 headings): the filter then lets the robot go on only if it could still brake clear of such an
+    agent. Each agent's
     reach also grows by its observed ``jitter`` (``AgentTracker``) above ``jitter_deadband_m``, at most
     ``max_jitter_margin_m``. The deadband (0.3 m, between the p90 wobble of SDD's walker (0.26 m) and biker (0.38 m) boxes over 2 s
     on the non-test videos) keeps the margin for the agents that jump, such as nexus_5's car boxes; without it
@@ -123,6 +132,7 @@ class SafetyFilter:
     unknown_speed_mps: float = 5.0
     max_jitter_margin_m: float = 1.0
     jitter_deadband_m: float = 0.3
+    unknown_for_s: float = 0.1
     enabled: bool = True
 
     def partners(self, observation: ControlObservation, forecast: Forecast, dt_s: float,
@@ -177,7 +187,12 @@ class SafetyFilter:
         o = options
         return cls(o.safety_probability_floor, o.safety_horizon_s, unknown_speed_mps=o.safety_unknown_speed_mps,
                    max_jitter_margin_m=o.safety_max_jitter_m, jitter_deadband_m=o.safety_jitter_deadband_m,
+                   unknown_for_s=o.safety_unknown_for_s,
                    enabled=o.safety_filter)
+
+    def tracker(self) -> AgentTracker:
+        """The per-episode agent tracker this filter's first-sight rule needs."""
+        return AgentTracker(unknown_for_s=self.unknown_for_s)
 
     def jitter_margin(self, jitter_m: np.ndarray) -> np.ndarray:
         """The extra reach [M] for the agents' observed jitter above ``jitter_deadband_m`` (capped at

@@ -31,7 +31,7 @@ from testbed.control.base import ControlObservation, ControllerStats, Forecast
 from testbed.control.mpc_options import MPCOptions as _MPC
 from testbed.control.path_tracking import PathTracking
 from testbed.control.rollout import rollout
-from testbed.control.safety import AgentTracker, SafetyFilter
+from testbed.control.safety import SafetyFilter
 from testbed.control.slots import fill_agent_slots
 from testbed.options import check_ranges, from_options
 from testbed.scenario.spec import RobotLimits
@@ -85,6 +85,7 @@ class SamplingOptions:
     safety_unknown_speed_mps: float = _MPC.safety_unknown_speed_mps
     safety_max_jitter_m: float = _MPC.safety_max_jitter_m
     safety_jitter_deadband_m: float = _MPC.safety_jitter_deadband_m
+    safety_unknown_for_s: float = _MPC.safety_unknown_for_s
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -98,7 +99,8 @@ class SamplingOptions:
             "proximity_length_m": (0.0, 10.0, True), "min_slack_weight": (0.0, 1.0, True),
             "safety_probability_floor": (0.0, 1.0, False), "safety_horizon_s": (0.1, 10.0, False),
             "safety_unknown_speed_mps": (0.0, 20.0, False), "safety_max_jitter_m": (0.0, 5.0, False),
-            "safety_jitter_deadband_m": (0.0, 5.0, False), "stuck_s": (0.1, inf, True),
+            "safety_jitter_deadband_m": (0.0, 5.0, False), "safety_unknown_for_s": (0.0, 10.0, False),
+            "stuck_s": (0.1, inf, True),
         })  # fmt: skip
         if self.samples < self.lattice_speeds * self.lattice_turns + 1:
             raise ValueError(f"SamplingOptions.samples = {self.samples} must be >= lattice_speeds × lattice_turns + 1 "
@@ -120,7 +122,7 @@ class SamplingController(PathTracking):
         self.t_s = o.step_s * np.arange(1, o.horizon_steps + 1)
         self.limits, self.dt_s = RobotLimits(), 0.1
         self.safety = SafetyFilter.from_options(o)
-        self._tracker = AgentTracker()
+        self._tracker = self.safety.tracker()
         self._init_path_tracking()
         self._reset_state()
 

@@ -112,6 +112,21 @@ def test_tracker_flags_first_sight_only_for_agents_that_appear_after_the_start()
     assert not first.any()  # slots may be reordered: it is the id that counts
 
 
+def test_tracker_keeps_a_new_agents_velocity_unknown_for_unknown_for_s():
+    from testbed.control.safety import AgentTracker
+
+    robot = [0.0, 0.0, 0.0, 1.0, 0.0]
+    for unknown_for_s, want in ((0.1, [True, False, False, False, False]), (0.4, [True, True, True, True, False])):
+        tr = AgentTracker(unknown_for_s=unknown_for_s)
+        tr.update(_observe(0.0, robot, [[5.0, 1.0]], [[0.0, 0.0]], [7]), 0.1)  # agent 7: there from the start
+        got = []
+        for k in range(1, 6):  # agent 9 appears at t = 0.1 s and walks on
+            first, _ = tr.update(_observe(0.1 * k, robot, [[5.0, 1.0], [3.0 - 0.15 * k, -2.0]], [[0.0, 0.0]] * 2, [7, 9]), 0.1)
+            assert not first[0]
+            got.append(bool(first[1]))
+        assert got == want
+
+
 def test_tracker_jitter_is_the_largest_second_difference_over_its_window():
     from testbed.control.safety import AgentTracker
 

@@ -356,3 +356,23 @@ def test_swept_halfplanes_keep_the_oracle_off_a_fast_bikers_line():
                             forecaster=load_forecaster("oracle"))
     assert not rec.contacts and rec.terminated
     assert np.nanmin(rec.min_dist_agents_m) > 0.2
+
+
+def test_jit_compiled_solver_drives_the_same_robot_and_is_loaded_from_its_cache(tmp_path, monkeypatch):
+    """``jit=True`` compiles the NLP's functions to C: the head-on case must come out the same to the last bit, and a
+    second build of the shape (a new process, here a new MPCProblem) must load the cached file, not compile again."""
+    from testbed.control.mpc_problem import MPCProblem
+
+    monkeypatch.setenv("LOOPCAST_CACHE", str(tmp_path))
+    small = {"max_agents": 1, "max_modes": 1, "static_slots": 2, "fallback_solver": "none"}
+    compiled = MPCController(**small, jit=True)
+    plain = MPCController(**small)
+    got = cases.run_case(cases.head_on_case("cv"), compiled)
+    want = cases.run_case(cases.head_on_case("cv"), plain)
+    assert compiled.problem.jit_file is not None and compiled.problem.jit_file.parent == tmp_path / "mpc"
+    np.testing.assert_array_equal(got.robot, want.robot)
+    assert got.reached_goal() and got.stats["fallbacks"] == 0
+    files = {f: f.stat().st_mtime_ns for f in (tmp_path / "mpc").iterdir()}
+    again = MPCProblem(compiled.shape)
+    assert again.jit_file == compiled.problem.jit_file
+    assert {f: f.stat().st_mtime_ns for f in (tmp_path / "mpc").iterdir()} == files  # loaded, nothing (re)written
