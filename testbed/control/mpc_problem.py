@@ -45,6 +45,7 @@ import functools
 import hashlib
 import logging
 import os
+import platform
 import tempfile
 import time
 from dataclasses import dataclass
@@ -287,13 +288,17 @@ def _compiled_solver(name: str, nlp: dict, options: dict) -> tuple[ca.Function, 
     temporary file and renamed, so parallel workers never read half a file). Without a working C compiler the
     uncompiled solver is returned (logged once per shape) and the file is None."""
     fn = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
-    key = hashlib.sha1(f"{ca.__version__}|{JIT_FLAGS}|{sorted(options.items())!r}|{fn.serialize()}".encode()).hexdigest()[:16]
+    key = hashlib.sha1(f"{ca.__version__}|{platform.machine()}|{JIT_FLAGS}|{sorted(options.items())!r}|{fn.serialize()}".encode()).hexdigest()[:16]
     path = cache_root() / "mpc" / f"mpc_{name}_{key}.casadi"
     if path.exists():
         try:
             return ca.Function.load(str(path)), path
         except RuntimeError as err:  # a file from another platform or a broken write: compile again
             log.warning("MPC: cannot load the compiled solver %s (%s); compiling it again", path, err)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # CasADi writes the C source and the shared object in the working directory and removes them when the process
+    # ends (a killed compile leaves tmp_casadi_* / jit_tmp*.c behind: .gitignore'd); its "directory" option moves
+    # only the object files and leaves a copy of the source behind
     jit = {"jit": True, "compiler": "shell", "jit_serialize": "embed",
            "jit_options": {"flags": list(JIT_FLAGS), "verbose": False}}
     try:
@@ -301,7 +306,6 @@ def _compiled_solver(name: str, nlp: dict, options: dict) -> tuple[ca.Function, 
     except RuntimeError as err:
         log.warning("MPC: JIT compilation failed (%s); using the uncompiled solver", str(err).splitlines()[-1][:200])
         return ca.nlpsol(f"mpc_{name}", name, nlp, options), None
-    path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     os.close(fd)
     solver.save(tmp)

@@ -1,0 +1,18 @@
+"""The headline crossings with today's default MPC, its safety filter keeping a newly seen agent's velocity unknown
+for 0.4 s, the forecast period (``safety_unknown_for_s=0.4``; the default 0.1 s is its first step only): until a
+forecast can hold the agent, the filter assumes it may move at 5 m/s in any direction (README, session 11). Same
+placement and seeds as scenarios/sdd_crossings.py."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+_spec = importlib.util.spec_from_file_location("no_jitter", Path(__file__).with_name("sdd_crossings_no_jitter.py"))
+_variants = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_variants)
+
+
+def scenarios(data=None, scenes=None, episodes: int = 14, seed: int = 0):
+    return _variants.with_options((("max_agents", 20), ("stage_rows", 12), ("safety_unknown_for_s", 0.4)),
+                                  data, scenes, episodes, seed)
