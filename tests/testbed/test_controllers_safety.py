@@ -164,6 +164,31 @@ def test_safety_filter_brakes_at_first_sight_of_an_agent_whose_velocity_is_unkno
     assert f.filter((1.0, 0.0), moving, Forecast.empty(), lim, 0.1, first_sight=~new)[1]
 
 
+def test_safety_filter_keeps_braking_for_a_new_agent_until_a_forecast_can_hold_it():
+    """nexus_4's pedestrian, made analytic: it appears 1.5 m beside a robot driving at 1 m/s, and in the next step its
+    box has moved 0.15 m away (one 0.1 s difference of a wobbling box: "walking away at 1.5 m/s"). With the velocity
+    known after one step, the filter lets the robot drive on in that step (the non-test videos' oracle was then hit,
+    braking, at 0.1-0.3 m/s); kept unknown for the forecast period (``unknown_for_s`` 0.4 s), it keeps braking."""
+    from testbed.control.base import Forecast
+    from testbed.control.safety import SafetyFilter
+    from testbed.scenario.spec import RobotLimits
+
+    lim, robot = RobotLimits(), [0.0, 0.0, 0.0, 1.0, 0.0]
+    seen = [_observe(3.0, robot, [[1.0, 1.2]], [[0.0, 0.0]], [5]), _observe(3.1, robot, [[1.15, 1.2]], [[1.5, 0.0]], [5])]
+    decisions = {}
+    for unknown_for_s in (0.1, 0.4):
+        f = SafetyFilter(unknown_for_s=unknown_for_s)
+        tracker = f.tracker()
+        tracker.update(_observe(2.9, robot, np.zeros((0, 2)), np.zeros((0, 2)), []), 0.1)  # the episode has started
+        decisions[unknown_for_s] = []
+        for obs in seen:
+            first, jitter = tracker.update(obs, 0.1)
+            decisions[unknown_for_s].append(f.filter((1.0, 0.0), obs, Forecast.empty(), lim, 0.1, first, jitter)[1])
+    assert decisions[0.1][0] and decisions[0.4][0]  # first sight: both brake
+    assert decisions[0.1][1] == ""  # one step later: "walking away", the command goes through
+    assert decisions[0.4][1]  # still unknown: overridden
+
+
 def test_safety_filter_keeps_its_jitter_further_from_a_jittering_agent():
     """nexus_5's car boxes jump ~0.7 m towards the robot and back between two 0.4 s forecast samples; a
     perfect forecast passes 0.4 m clear of the disc, the filter with the car's observed jitter (beyond the
