@@ -137,8 +137,8 @@ class MPCOptions:
         safety_max_jitter_m: cap of the filter's margin for an agent's observed jitter (0: no jitter margin).
         safety_jitter_deadband_m: only the jitter above this counts (0.3 m: SDD's usual box wobble; 0: all of it).
         safety_unknown_for_s: how long after it appears an agent without a forecast counts as moving at
-            ``safety_unknown_speed_mps`` in any direction (0.1 s: its first step only; 0.4 s, the forecast period:
-            until a forecast can hold it).
+            ``safety_unknown_speed_mps`` in any direction: 0.4 s (default since session 11), the forecast period, so
+            until a forecast can hold it; 0.1 s: its first step only (before).
     """
 
     horizon_steps: int = 16

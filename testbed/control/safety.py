@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from forecaster.constants import FORECAST_DT_S
 from testbed.control.base import ControlObservation, Forecast
 from testbed.control.rollout import at_fault_onsets, rollout
 from testbed.scenario.spec import RobotLimits
@@ -50,9 +51,10 @@ class AgentTracker:
       previous position; it reports 0), and a biker appearing 3 m away at 4.5 m/s can only be avoided by
       braking in that very step (quad_0 in the 1000-episode headline). Agents present at the episode's
       first step count as known: their velocity comes from the logged history. An agent stays "first
-      sight" (velocity unknown) for ``unknown_for_s`` after it appears: the default 0.1 s is that one step;
-      ``safety_unknown_for_s`` = 0.4 s (the forecast period) keeps it unknown until a forecast can hold it, as
-      one 0.1 s difference of a wobbling SDD box is no velocity (README, session 11).
+      sight" (velocity unknown) for ``unknown_for_s`` after it appears: by default the forecast period
+      (0.4 s), so until a forecast can hold it, since one 0.1 s difference of a wobbling SDD box is no
+      velocity. Until session 11 it was the first step only (0.1 s); with the oracle on the non-test videos
+      that left 4 avoidable contacts where the robot drove on for one step (README, session 11).
     * **Jitter.** The largest second difference |p(k) − 2 p(k−1) + p(k−2)| of the agent's observed
       positions over the last ``window_s``. SDD's hand-drawn boxes wobble: over 2 s this is ~0.2 m
       for the median walker or biker (0.1 s steps), and up to 0.7 m (p90) / 1.4 m (p99) for nexus_5's car boxes, which jump
@@ -61,7 +63,7 @@ class AgentTracker:
       (``SafetyFilter.jitter_deadband_m``). It says how noisy the agent's track is, not where it goes, so
       it does not lend a forecaster the observed velocity."""
 
-    def __init__(self, window_s: float = 2.0, unknown_for_s: float = 0.1) -> None:
+    def __init__(self, window_s: float = 2.0, unknown_for_s: float = FORECAST_DT_S) -> None:
         self.window_s = window_s
         self.unknown_for_s = unknown_for_s
         self.reset()
@@ -132,7 +134,7 @@ class SafetyFilter:
     unknown_speed_mps: float = 5.0
     max_jitter_margin_m: float = 1.0
     jitter_deadband_m: float = 0.3
-    unknown_for_s: float = 0.1
+    unknown_for_s: float = FORECAST_DT_S
     enabled: bool = True
 
     def partners(self, observation: ControlObservation, forecast: Forecast, dt_s: float,

@@ -103,7 +103,7 @@ def _observe(t, robot, xy, vel, ids, radius=0.5):
 def test_tracker_flags_first_sight_only_for_agents_that_appear_after_the_start():
     from testbed.control.safety import AgentTracker
 
-    tr, robot = AgentTracker(), [0.0, 0.0, 0.0, 1.0, 0.0]
+    tr, robot = AgentTracker(unknown_for_s=0.1), [0.0, 0.0, 0.0, 1.0, 0.0]  # first sight = the first step alone
     first, _ = tr.update(_observe(0.0, robot, [[5.0, 1.0]], [[0.0, 0.0]], [7]), 0.1)
     assert not first.any()  # present at the first step: its velocity comes from the logged history
     first, _ = tr.update(_observe(0.1, robot, [[5.0, 1.0], [3.0, -2.0]], [[0.0, 0.0]] * 2, [7, 9]), 0.1)
@@ -115,6 +115,7 @@ def test_tracker_flags_first_sight_only_for_agents_that_appear_after_the_start()
 def test_tracker_keeps_a_new_agents_velocity_unknown_for_unknown_for_s():
     from testbed.control.safety import AgentTracker
 
+    assert AgentTracker().unknown_for_s == 0.4  # the default: the forecast period
     robot = [0.0, 0.0, 0.0, 1.0, 0.0]
     for unknown_for_s, want in ((0.1, [True, False, False, False, False]), (0.4, [True, True, True, True, False])):
         tr = AgentTracker(unknown_for_s=unknown_for_s)
