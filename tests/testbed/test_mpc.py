@@ -376,3 +376,13 @@ def test_jit_compiled_solver_drives_the_same_robot_and_is_loaded_from_its_cache(
     again = MPCProblem(compiled.shape)
     assert again.jit_file == compiled.problem.jit_file
     assert {f: f.stat().st_mtime_ns for f in (tmp_path / "mpc").iterdir()} == files  # loaded, nothing (re)written
+
+
+def test_bench_jit_times_both_builds_on_the_same_nlps(tmp_path, monkeypatch):
+    from testbed.bench.mpc import bench_jit
+
+    monkeypatch.setenv("LOOPCAST_CACHE", str(tmp_path))
+    out = bench_jit(n_agents=1, n_modes=1, stage_rows=0, seeds=1, solves=3, repeats=1)
+    assert out["solves"] == 3 and out["identical"] is True
+    assert out["jit_file"].startswith(str(tmp_path)) and out["plain_p95_ms"] > 0 and out["jit_p95_ms"] > 0
+    assert out["ratio_median"] > 0
