@@ -132,8 +132,8 @@ class MPCOptions:
             after it the robot must still be able to brake clear of every mode with probability >=
             ``safety_probability_floor`` (default 0: every mode) over ``safety_horizon_s``, else an
             evasive manoeuvre is sent.
-        safety_unknown_speed_mps: the speed the filter assumes, straight at the robot, for an agent in the
-            step it is first seen (its velocity is not yet known); 0 treats it as standing still.
+        safety_unknown_speed_mps: the speed the filter assumes, in any direction, for an agent whose velocity is not
+            yet known (``safety_unknown_for_s`` after it appears); 0 treats it as standing still.
         safety_max_jitter_m: cap of the filter's margin for an agent's observed jitter (0: no jitter margin).
         safety_jitter_deadband_m: only the jitter above this counts (0.3 m: SDD's usual box wobble; 0: all of it).
         safety_unknown_for_s: how long after it appears an agent without a forecast counts as moving at

@@ -286,7 +286,7 @@ def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dic
 def _compiled_solver(name: str, nlp: dict, options: dict) -> tuple[ca.Function, Path | None]:
     """The JIT-compiled ``nlpsol``, loaded from ``$LOOPCAST_CACHE/mpc/`` or compiled and saved there (written to a
     temporary file and renamed, so parallel workers never read half a file). Without a working C compiler the
-    uncompiled solver is returned (logged once per shape) and the file is None."""
+    uncompiled solver is returned (with a logged warning) and the file is None."""
     fn = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
     key = hashlib.sha1(f"{ca.__version__}|{platform.machine()}|{JIT_FLAGS}|{sorted(options.items())!r}|{fn.serialize()}".encode()).hexdigest()[:16]
     path = cache_root() / "mpc" / f"mpc_{name}_{key}.casadi"

@@ -4,8 +4,8 @@ Fraichard's passive safety: a robot is safe if, whatever it does next, it can st
 before any collision; a contact it suffers at rest is the other party's. The filter checks the
 controller's command against the forecast modes whose probability is at least ``probability_floor``
 (0: every mode) and against the observed agents that have no forecast yet (an agent that appeared since the last
-forecast): at their observed velocity, or, in the step they are first seen and their velocity is not
-yet known, moving at ``unknown_speed_mps`` in any of 8 directions:
+forecast): at their observed velocity, or, while their velocity is not yet known (``unknown_for_s`` after
+they appear: the forecast period by default), moving at ``unknown_speed_mps`` in any of 8 directions:
 
 1. roll the robot out (``testbed.control.rollout``, the world's model) over ``horizon_s``: the
    command for one step, then braking at the limit with the command's turn rate held;
@@ -118,10 +118,9 @@ class SafetyFilter:
     The speed is the larger of the observed one and the fastest step of its modes.
 
     An observed agent without a forecast moves at its observed velocity (reach grown the same way); in the
-    step it is first seen (``first_sight``; for ``unknown_for_s``, the tracker's rule) it may move at ``unknown_speed_mps``
+    ``unknown_for_s`` after it first appears (``first_sight``, the tracker's rule) it may move at ``unknown_speed_mps``
     in any direction (8 headings): the filter then lets the robot go on only if it could still brake clear of such an
-    agent. Each agent's
-    reach also grows by its observed ``jitter`` (``AgentTracker``) above ``jitter_deadband_m``, at most
+    agent. Each agent's reach also grows by its observed ``jitter`` (``AgentTracker``) above ``jitter_deadband_m``, at most
     ``max_jitter_margin_m``. The deadband (0.3 m, between the p90 wobble of SDD's walker (0.26 m) and biker (0.38 m) boxes over 2 s
     on the non-test videos) keeps the margin for the agents that jump, such as nexus_5's car boxes; without it
     every agent was widened by its wobble, which hid part of a poor forecast (``static``'s at-fault rate fell
