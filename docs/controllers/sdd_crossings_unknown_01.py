@@ -13,6 +13,11 @@ _variants = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_variants)
 
 
-def scenarios(data=None, scenes=None, episodes: int = 14, seed: int = 0):
-    return _variants.with_options((("max_agents", 20), ("stage_rows", 12), ("safety_unknown_for_s", 0.1)),
+def with_unknown_for_s(unknown_for_s: float, data=None, scenes=None, episodes: int = 14, seed: int = 0):
+    """The crossings with the session-10 slots (20 × 3 through 12 rows) and this ``safety_unknown_for_s``."""
+    return _variants.with_options((("max_agents", 20), ("stage_rows", 12), ("safety_unknown_for_s", unknown_for_s)),
                                   data, scenes, episodes, seed)
+
+
+def scenarios(data=None, scenes=None, episodes: int = 14, seed: int = 0):
+    return with_unknown_for_s(0.1, data, scenes, episodes, seed)

@@ -9,11 +9,10 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-_spec = importlib.util.spec_from_file_location("no_jitter", Path(__file__).with_name("sdd_crossings_no_jitter.py"))
-_variants = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_variants)
+_spec = importlib.util.spec_from_file_location("unknown_01", Path(__file__).with_name("sdd_crossings_unknown_01.py"))
+_before = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_before)
 
 
 def scenarios(data=None, scenes=None, episodes: int = 14, seed: int = 0):
-    return _variants.with_options((("max_agents", 20), ("stage_rows", 12), ("safety_unknown_for_s", 0.4)),
-                                  data, scenes, episodes, seed)
+    return _before.with_unknown_for_s(0.4, data, scenes, episodes, seed)
