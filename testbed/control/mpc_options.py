@@ -190,6 +190,9 @@ class MPCOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"MPCOptions.{name} must be an int, got {value!r}")
+        for name in ("jit", "safety_filter"):  # a string such as "false" would otherwise count as True
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"MPCOptions.{name} must be True or False, got {getattr(self, name)!r}")
         check_ranges(self, _RANGES)
         if self.solver not in SOLVERS:
             raise ValueError(f"MPCOptions.solver = {self.solver!r} is out of range; valid: {SOLVERS}")

@@ -42,6 +42,10 @@ def test_mpc_options_out_of_range_fail_before_running(tmp_path):
     assert not (tmp_path / "run" / "episodes.jsonl").exists()
     with pytest.raises(ValueError, match="horizon_steps"):
         load_controller("mpc", horizon_steps=0)
+    with pytest.raises(ValueError, match=r"MPCOptions.jit must be True or False, got 'false'"):
+        load_controller("mpc", jit="false")
+    with pytest.raises(ValueError, match=r"MPCOptions.safety_unknown_for_s = -1.0 is out of range"):
+        load_controller("mpc", safety_unknown_for_s=-1.0)
 
 
 def test_goal_off_walkable_and_start_in_agent(tmp_path):
