@@ -17,18 +17,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from testbed.bench.mpc import solver_run
-from testbed.control.mpc import MPCController, MPCOptions
+from testbed.bench.mpc import recorded_nlps
 from testbed.control.mpc_problem import get_problem
 
 FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 
 
 def main(seeds: int = 2) -> None:
-    record: list = []
-    for seed in range(seeds):
-        solver_run(20, 3, "fatrop", 30, seed, {}, record=record)
-    shape = MPCController(MPCOptions(fallback_solver="none")).shape
+    shape, record = recorded_nlps(20, 3, {}, seeds)
     for jit in (False, True):
         problem = get_problem(replace(shape, jit=jit))
         solve_ms, iters, per_fn = [], [], {f: [] for f in FUNCTIONS}

@@ -21,7 +21,7 @@ from testbed.control.base import Forecast
 from testbed.runs.cases import AGENT_RADIUS_M, FORECAST_DT_S, FORECAST_STEPS, Case, bimodal_case, plaza_scene, run_case
 from testbed.control.mpc import MPCController
 from testbed.control.mpc_options import MPCOptions
-from testbed.control.mpc_problem import MPCProblem, SolveResult, get_problem
+from testbed.control.mpc_problem import MPCProblem, ProblemShape, SolveResult, get_problem
 from testbed.scenario.spec import RobotLimits
 from testbed.scenario.spec import Scenario
 
@@ -62,6 +62,13 @@ class _FanCase(Case):
         return Forecast(traj, probs, np.full(m, AGENT_RADIUS_M), np.ones(m, bool), 0.0, FORECAST_DT_S)
 
 
+def _bench_options(n_agents: int, n_modes: int, solver: str, options: dict) -> MPCOptions:
+    """The bench's MPC: one solver alone (no fallback), every slot filled, and the row's own agents × modes."""
+    return MPCOptions.from_dict({"fallback_solver": "none", "time_budget_s": 10.0, "min_mode_probability": 0.0,
+                                 "consider_radius_m": 1e3, **options,
+                                 "max_agents": n_agents, "max_modes": n_modes, "solver": solver})
+
+
 class _RecordingProblem:
     """An ``MPCProblem`` that keeps every solve's inputs (w0, p, lbx, ubx), to solve them again elsewhere."""
 
@@ -81,10 +88,7 @@ def solver_run(n_agents: int, n_modes: int, solver: str, solves: int, seed: int,
     """``solves`` closed-loop steps of one MPC in the bench's crowd of ``crowd`` walkers (default ``n_agents``):
     the controller's raw stats (``solve_times_ms``, ``iterations``, ...) and the NLP's build time in seconds.
     ``record``: a list that receives every solve's (w0, p, lbx, ubx)."""
-    opts = MPCOptions.from_dict({"fallback_solver": "none", "time_budget_s": 10.0, "min_mode_probability": 0.0,
-                                 "consider_radius_m": 1e3, **options,
-                                 "max_agents": n_agents, "max_modes": n_modes, "solver": solver})  # the row's own
-    ctrl = MPCController(opts)
+    ctrl = MPCController(_bench_options(n_agents, n_modes, solver, options))
     t0 = time.perf_counter()
     ctrl.problem  # noqa: B018 - build outside the timed solves
     build_s = time.perf_counter() - t0
@@ -95,17 +99,24 @@ def solver_run(n_agents: int, n_modes: int, solver: str, solves: int, seed: int,
     return run_case(case, ctrl).stats, build_s
 
 
-def bench_jit(n_agents: int = 20, n_modes: int = 3, stage_rows: int = 12, seeds: int = 2, solves: int = 30,
-              repeats: int = 5) -> dict[str, Any]:
-    """The JIT-compiled FATROP against the uncompiled one on the very same NLPs: the bench crowd's closed-loop
-    solves (``seeds`` × ``solves``) are recorded, then each is solved ``repeats`` times by both, interleaved, and
-    its median time kept. Returns p50 / p95 of both, the median per-solve ratio, whether every solution was
-    identical, and the compiled solver's load-or-compile time (its cache file is reused across runs)."""
+def recorded_nlps(n_agents: int, n_modes: int, options: dict, seeds: int = 2, solves: int = 30
+                  ) -> tuple[ProblemShape, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]]:
+    """The FATROP MPC's shape and the inputs (w0, p, lbx, ubx) of its closed-loop solves in the bench crowd, seeds
+    0..``seeds``-1: the same NLPs to solve again with another build of the shape (``bench_jit``,
+    docs/bench/fatrop_profile.py)."""
     record: list = []
     for seed in range(seeds):
-        solver_run(n_agents, n_modes, "fatrop", solves, seed, {"stage_rows": stage_rows}, record=record)
-    shape = MPCController(MPCOptions(max_agents=n_agents, max_modes=n_modes, stage_rows=stage_rows,
-                                     fallback_solver="none")).shape
+        solver_run(n_agents, n_modes, "fatrop", solves, seed, options, record=record)
+    return MPCController(_bench_options(n_agents, n_modes, "fatrop", options)).shape, record
+
+
+def bench_jit(n_agents: int = 20, n_modes: int = 3, stage_rows: int = 12, seeds: int = 2, solves: int = 30,
+              repeats: int = 5) -> dict[str, Any]:
+    """The JIT-compiled FATROP against the uncompiled one on the very same NLPs (``recorded_nlps``): each is solved
+    ``repeats`` times by both, interleaved, and its median time kept. Returns p50 / p95 of both, the median per-solve
+    ratio, whether every solution was identical, and the compiled solver's load-or-compile time (its cache file is
+    reused across runs)."""
+    shape, record = recorded_nlps(n_agents, n_modes, {"stage_rows": stage_rows}, seeds, solves)
     plain = get_problem(shape)
     t0 = time.perf_counter()
     compiled = get_problem(replace(shape, jit=True))

@@ -85,7 +85,7 @@ class AgentTracker:
             if a < 0 or not np.isfinite(pos[i]).all():
                 continue
             last = self._track.get(a)
-            if self._started and last is None and a not in self._new_since:
+            if self._started and last is None:  # never seen before (a track is kept for the whole episode)
                 self._new_since[a] = now
             first[i] = a in self._new_since and now - self._new_since[a] < self.unknown_for_s - 0.5 * dt_s
             consecutive = last is not None and abs(now - last[0] - dt_s) < 0.5 * dt_s
