@@ -49,7 +49,7 @@ from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
 from testbed.control.safety import SafetyFilter
-from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots, stage_order
+from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots, stage_order, take_stage_rows
 from testbed.scenario.spec import RobotLimits
 
 if TYPE_CHECKING:
@@ -239,9 +239,8 @@ class MPCController(PathTracking):
         rows = (positions, slots.clearance_m, slots.weight)
         if o.agent_rows < o.agent_slots:
             order = stage_order(slots, plan_xy[1:], o.agent_rows)
-            steps = np.arange(order.shape[1])[None]
-            rows = (positions[order, steps], slots.clearance_m[order], slots.weight[order])
-            normals = None if normals is None else normals[order, steps]
+            rows = (take_stage_rows(order, positions), slots.clearance_m[order], slots.weight[order])
+            normals = None if normals is None else take_stage_rows(order, normals)
         x_init = np.concatenate([[0.0, 0.0], robot[2:5]])
         return self.problem.pack_params(
             x_init, carrot, heading, rows[0] - origin, rows[1], rows[2], static_all - origin,

@@ -191,8 +191,13 @@ def nearest_per_stage(slots: AgentSlots, plan_xy: np.ndarray, n_rows: int) -> tu
     with the rows per stage, not with the slots behind them; so 20 agents × 3 modes can be
     constrained through 30 rows per stage."""
     order = stage_order(slots, plan_xy, n_rows)
-    steps = np.arange(order.shape[1])[None]
-    return slots.positions[order, steps], slots.clearance_m[order], slots.weight[order]
+    return take_stage_rows(order, slots.positions), slots.clearance_m[order], slots.weight[order]
+
+
+def take_stage_rows(order: np.ndarray, per_stage: np.ndarray) -> np.ndarray:
+    """[R, N, ...]: ``per_stage`` [S, N, ...] (a value per slot and MPC step) at the slots ``order`` [R, N]
+    gives each row and step (:func:`stage_order`)."""
+    return per_stage[order, np.arange(order.shape[1])[None]]
 
 
 def stage_order(slots: AgentSlots, plan_xy: np.ndarray, n_rows: int) -> np.ndarray:
