@@ -30,7 +30,7 @@ def main(seeds: int = 2) -> None:
         solve_ms, iters, per_fn = [], [], {f: [] for f in FUNCTIONS}
         for w0, p, lbx, ubx in record:
             res = problem.solve("fatrop", w0, p, lbx, ubx)
-            st = problem.solvers["fatrop"].stats()
+            st = problem.stats("fatrop")
             solve_ms.append(1e3 * res.seconds)
             iters.append(res.iterations)
             for f in FUNCTIONS:

@@ -200,6 +200,7 @@ class MPCProblem:
                 self.solvers[name], self.jit_file = _compiled_solver(name, nlp, options)
             else:
                 self.solvers[name] = ca.nlpsol(f"mpc_{name}", name, nlp, options)
+        self._buffers = {name: _SolverBuffer(fn, self.lbg, self.ubg) for name, fn in self.solvers.items()}
         self.build_s = time.perf_counter() - t0
 
     # ---- packing helpers
@@ -242,18 +243,46 @@ class MPCProblem:
 
     def solve(self, solver: str, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> SolveResult:
         """One solver call; never raises for a numerical failure (``ok`` is False instead)."""
-        fn = self.solvers[solver]
         t0 = time.perf_counter()
+        w, ret, st = self._buffers[solver].solve(w0, p, lbx, ubx)
+        ok = ret == 0 and bool(st.get("success", False)) and bool(np.isfinite(w).all())
+        status = str(st.get("return_status", "")) if ret == 0 else "error: evaluation failed (NaN/inf in the NLP's functions)"
+        iters = int(st.get("iter_count", -1)) if ret == 0 else -1
+        return SolveResult(ok, w if ret == 0 else np.full(self.n_w, np.nan), iters, status, time.perf_counter() - t0, solver)
+
+    def stats(self, solver: str) -> dict:
+        """The solver's statistics of its last :meth:`solve` (CasADi's ``nlpsol`` stats: iterations, times per
+        function, ...)."""
+        return self._buffers[solver].stats()
+
+
+class _SolverBuffer:
+    """A solver called through CasADi's function buffer: its inputs and outputs are numpy arrays the solver reads
+    and writes in place. The usual keyword call converts each numpy vector to a CasADi matrix and back (~0.15 ms
+    per 1,000-long vector, ~0.5 ms per solve at 20 × 3); the solutions are the same to the last bit."""
+
+    def __init__(self, fn: ca.Function, lbg: np.ndarray, ubg: np.ndarray):
+        self._args = {name: np.zeros(fn.size1_in(i)) for i, name in enumerate(fn.name_in())}
+        self._res = {name: np.zeros(fn.size1_out(i)) for i, name in enumerate(fn.name_out())}
+        self._buffer, self._trigger = fn.buffer()
+        for i, a in enumerate(self._args.values()):
+            self._buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self._res.values()):
+            self._buffer.set_res(i, memoryview(r))
+        self._args["lbg"][:], self._args["ubg"][:] = lbg, ubg
+
+    def solve(self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> tuple[np.ndarray, int, dict]:
+        """(solution copy, CasADi's return code: 0 unless an evaluation failed, stats)."""
+        a = self._args
+        a["x0"][:], a["p"][:], a["lbx"][:], a["ubx"][:] = w0, p, lbx, ubx
         try:
-            out = fn(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
-            st = fn.stats()
-            w = np.asarray(out["x"], dtype=float).ravel()
-            ok = bool(st.get("success", False)) and bool(np.isfinite(w).all())
-            status = str(st.get("return_status", ""))
-            iters = int(st.get("iter_count", -1))
-        except RuntimeError as err:  # evaluation errors (NaN/inf in functions) surface as RuntimeError
-            w, ok, status, iters = np.full(self.n_w, np.nan), False, f"error: {str(err).splitlines()[-1][:120]}", -1
-        return SolveResult(ok, w, iters, status, time.perf_counter() - t0, solver)
+            self._trigger()
+        except RuntimeError:  # an evaluation error CasADi treats as fatal
+            return self._res["x"].copy(), -1, {}
+        return self._res["x"].copy(), int(self._buffer.ret()), self.stats()
+
+    def stats(self) -> dict:
+        return dict(self._buffer.stats())
 
 
 def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dict:

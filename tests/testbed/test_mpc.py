@@ -386,3 +386,19 @@ def test_bench_jit_times_both_builds_on_the_same_nlps(tmp_path, monkeypatch):
     assert out["solves"] == 3 and out["identical"] is True
     assert out["jit_file"].startswith(str(tmp_path)) and out["plain_p95_ms"] > 0 and out["jit_p95_ms"] > 0
     assert out["ratio_median"] > 0
+
+
+def test_buffered_solve_gives_the_keyword_calls_solution_and_stats():
+    """``MPCProblem.solve`` calls the solver through CasADi's function buffer (no numpy → DM conversions): on the bench
+    crowd's recorded NLPs it must return what the plain keyword call returns, to the last bit, with its iterations."""
+    from testbed.bench.mpc import recorded_nlps
+
+    shape, record = recorded_nlps(3, 1, {"stage_rows": 0}, seeds=1, solves=5)
+    problem = get_problem(shape)
+    fn = problem.solvers["fatrop"]
+    for w0, p, lbx, ubx in record:
+        got = problem.solve("fatrop", w0, p, lbx, ubx)
+        got_iterations = problem.stats("fatrop")["iter_count"]
+        want = fn(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=problem.lbg, ubg=problem.ubg)
+        assert got.ok and got.iterations == got_iterations == fn.stats()["iter_count"]
+        np.testing.assert_array_equal(got.w, np.asarray(want["x"]).ravel())
