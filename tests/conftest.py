@@ -8,6 +8,11 @@ from pathlib import Path
 
 import pytest
 
+# The MPC compiles its NLP to C by default (MPCOptions.jit), ~25-35 s per shape on a fresh machine; the suite builds
+# dozens of shapes, and the compiled solver's solutions are the same bit for bit (tests/testbed/test_mpc.py checks it
+# with jit=True). So the suite's default is the uncompiled build; an explicit LOOPCAST_MPC_JIT=1 still wins.
+os.environ.setdefault("LOOPCAST_MPC_JIT", "0")
+
 
 def _sdd_root() -> Path | None:
     value = os.environ.get("LOOPCAST_SDD")

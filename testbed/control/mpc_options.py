@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+import os
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from testbed.control.safety import SafetyFilter
@@ -12,6 +13,18 @@ from testbed.options import check_ranges, from_options
 SOLVERS = ("fatrop", "ipopt")
 AGENT_CONSTRAINTS = ("disc", "halfplane")
 MODE_SELECTIONS = ("probable", "cover")
+
+
+JIT_ENV = "LOOPCAST_MPC_JIT"
+
+
+def jit_default() -> bool:
+    """``MPCOptions.jit``'s default: on, unless the environment says ``LOOPCAST_MPC_JIT=0`` (the test suite does: its
+    many small shapes would each compile once on a fresh machine, for solutions that are the same bit for bit)."""
+    value = os.environ.get(JIT_ENV, "1").strip().lower()
+    if value not in ("0", "1", "false", "true", "no", "yes", "off", "on"):
+        raise ValueError(f"environment variable {JIT_ENV}={os.environ[JIT_ENV]!r}: expected 1 or 0 (true/false, yes/no, on/off)")
+    return value in ("1", "true", "yes", "on")
 
 
 def _range(lo: float, hi: float, lo_open: bool = False) -> tuple[float, float, bool]:
@@ -101,9 +114,10 @@ class MPCOptions:
         max_iter: iteration limit of each solver.
         tol: solver convergence tolerance.
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
-            under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.7× the solve time, after a one-off
-            compile of ~35 s per shape and machine (``mpc_problem``). Off by default, so a fresh machine (or CI)
-            never waits for compiles; turn it on for long sweeps.
+            under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
+            one-off compile of ~25-35 s per shape and machine (``mpc_problem``). On by default (it is what gets the
+            default 20 × 3 under 10 ms); ``LOOPCAST_MPC_JIT=0`` turns the default off (:func:`jit_default`), and
+            without a C compiler the MPC warns and runs uncompiled.
         time_budget_s: wall-clock budget of one step's solves; a solve over it counts as late and the
             brake fallback acts (the solution still warm-starts the next step). Default ``inf`` (off):
             a wall-clock rule makes episodes depend on machine load, so a sweep would not reproduce;
@@ -158,7 +172,7 @@ class MPCOptions:
     fallback_solver: str = "ipopt"
     max_iter: int = 100
     tol: float = 1e-4
-    jit: bool = False
+    jit: bool = field(default_factory=jit_default)
     time_budget_s: float = math.inf
     infeasible_slack_m: float = 0.15
     grid_cell_m: float = 0.2

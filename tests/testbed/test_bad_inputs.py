@@ -48,6 +48,20 @@ def test_mpc_options_out_of_range_fail_before_running(tmp_path):
         load_controller("mpc", safety_unknown_for_s=-1.0)
 
 
+def test_mpc_jit_default_follows_the_environment_and_names_a_bad_value(monkeypatch):
+    """``MPCOptions.jit`` defaults to on; ``LOOPCAST_MPC_JIT`` (the suite sets 0) turns the default off, an explicit
+    option wins, and a value that is neither on nor off is an error naming the variable."""
+    from testbed.control.mpc_options import MPCOptions
+
+    monkeypatch.delenv("LOOPCAST_MPC_JIT", raising=False)
+    assert MPCOptions().jit is True
+    monkeypatch.setenv("LOOPCAST_MPC_JIT", "0")
+    assert MPCOptions().jit is False and MPCOptions(jit=True).jit is True
+    monkeypatch.setenv("LOOPCAST_MPC_JIT", "sometimes")
+    with pytest.raises(ValueError, match=r"LOOPCAST_MPC_JIT='sometimes': expected 1 or 0"):
+        MPCOptions()
+
+
 def test_goal_off_walkable_and_start_in_agent(tmp_path):
     off = Scenario(name="off", scene_id="synthetic", agent_source="synthetic", robot_start=(7, 11, 0), goal=(30.0, 3.0))
     with pytest.raises(ValueError, match=r"Scenario 'off': goal \(30.0, 3.0\) is off the walkable area"):
