@@ -1,95 +1,45 @@
-"""Does any FATROP option, or a warm start that meets every row, shorten the default MPC's iteration tail? The
-closed-loop NLPs of ``iteration_tail.py`` (28 crossings on non-test videos; every ``EVERY``-th solve), solved by one
-build per variant; iterations only (the timing is ~0.32 ms per iteration compiled, README "Solve times", session 12).
+"""FATROP settings tried on the 20 × 3 bench crowd in session 7 (README, "Solve times"): a row per slot,
+30 rows per stage, tol 1e-3, the acceptable-point stop and mu_init 0.1; one JSON line per setting.
+Iteration counts do not depend on machine load; the times do (compare within one run).
 
-    OMP_NUM_THREADS=1 LOOPCAST_SDD=/path/to/sdd python docs/bench/fatrop_options.py [EVERY]
-
-Prints one JSON line per variant: iterations mean / p95 / p99, failed solves, and how many first controls (a, α)
-moved by more than 0.05 from the default build's (a change of solution would need the closed-loop runs again).
+    python docs/bench/fatrop_options.py
 """
 
 from __future__ import annotations
 
 import json
-import sys
-from dataclasses import replace
-from pathlib import Path
 
-import numpy as np
+import testbed.control.mpc_problem as mpc_problem
+from testbed.bench.mpc import _bench_solver
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import testbed.control.mpc_problem as mpc_problem  # noqa: E402
-from iteration_tail import record  # noqa: E402
-from testbed.control.mpc_problem import WEIGHT_NAMES  # noqa: E402
-
-VARIANTS = {  # name: (extra FATROP options, warm-start slacks that meet every row)
-    "default": ({}, False),
-    "mu_init 0.1": ({"mu_init": 0.1}, False),
-    "mu_init 0.03": ({"mu_init": 0.03}, False),
-    "mu_init 0.003": ({"mu_init": 0.003}, False),
-    "mu_linear_decrease_factor 0.5": ({"mu_linear_decrease_factor": 0.5}, False),
-    "barrier_tol_factor 20": ({"barrier_tol_factor": 20.0}, False),
-    "no fast monotone decrease": ({"mu_allow_fast_monotone_decrease": False}, False),
-    "no iterative refinement": ({"linsol_it_ref": False}, False),
-    "no second-order corrections": ({"max_soc": 0}, False),
-    "slacks meet the rows": ({}, True),
-    "slacks meet the rows, mu_init 0.1": ({"mu_init": 0.1}, True),
-}
+# (label, agents, modes, MPCOptions overrides, extra FATROP options)
+SETTINGS = [
+    ("10x3", 10, 3, {"stage_rows": 0}, {}),
+    ("20x3", 20, 3, {"stage_rows": 0}, {}),
+    ("20x3 rows30", 20, 3, {"stage_rows": 30}, {}),
+    ("20x3 tol1e-3", 20, 3, {"stage_rows": 0, "tol": 1e-3}, {}),
+    ("20x3 rows30 tol1e-3", 20, 3, {"stage_rows": 30, "tol": 1e-3}, {}),
+    ("20x3 acc1e-3/2", 20, 3, {"stage_rows": 0}, {"tol_acceptable": 1e-3, "acceptable_iter": 2}),
+    ("20x3 rows30 acc1e-3/2", 20, 3, {"stage_rows": 30}, {"tol_acceptable": 1e-3, "acceptable_iter": 2}),
+    ("20x3 mu1e-1", 20, 3, {"stage_rows": 0}, {"mu_init": 1e-1}),
+]
 
 
-def build(shape, extra: dict, tag: int) -> mpc_problem.MPCProblem:
-    """A fresh build of ``shape`` with ``extra`` FATROP options (``max_iter`` nudged so the shape cache misses)."""
-    default = mpc_problem._solver_options
+def main() -> None:
+    default_options = mpc_problem._solver_options
+    for label, agents, modes, options, fatrop in SETTINGS:
+        def with_fatrop(name, shape, equality, fatrop=fatrop):
+            opts = default_options(name, shape, equality)
+            if name == "fatrop":
+                opts["fatrop"].update(fatrop)
+            return opts
 
-    def options(name, s, eq):
-        o = default(name, s, eq)
-        return {**o, "fatrop": {**o["fatrop"], **extra}}
-
-    mpc_problem._solver_options = options
-    try:
-        return mpc_problem.MPCProblem(replace(shape, max_iter=shape.max_iter + tag, solvers=("fatrop",), jit=False))
-    finally:
-        mpc_problem._solver_options = default
-
-
-def slack_warm_start(problem, nlp_g, w0: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """``w0`` with each stage's two slacks set to the least that meets all its agent / obstacle rows."""
-    n, s_n, o_n = problem.shape.horizon_steps, problem.shape.agent_slots, problem.shape.static_slots
-    w = w0.copy()
-    w[problem.slack_idx.ravel()] = 0.0
-    g = np.asarray(nlp_g(w, p)).ravel()
-    starts = 10 + np.arange(n) * (s_n + o_n) + 5 * np.minimum(np.arange(1, n + 1), n - 1)  # stage k's first row
-    agent_rows = starts[:, None] + np.arange(s_n)
-    static_rows = starts[:, None] + s_n + np.arange(o_n)
-    off = np.cumsum([0] + problem.param_sizes)
-    weight = p[off[5]:off[6]].reshape(n, s_n)
-    floor = p[off[9]:off[10]][WEIGHT_NAMES.index("min_slack_weight")]
-    w[problem.slack_idx[:, 0]] = np.maximum(0.0, np.max(-g[agent_rows] * np.maximum(weight, floor), axis=1))
-    w[problem.slack_idx[:, 1]] = np.maximum(0.0, np.max(-g[static_rows], axis=1))
-    return w
-
-
-def main(every: int = 3) -> None:
-    shape, nlps = record(2)
-    nlps = nlps[::every]
-    reference = None
-    for tag, (name, (extra, slacks)) in enumerate(VARIANTS.items()):
-        problem = build(shape, extra, tag)
-        nlp_g = problem.solvers["fatrop"].get_function("nlp_g")
-        iters, failed, first = [], 0, []
-        for w0, p, lbx, ubx in nlps:
-            res = problem.solve("fatrop", slack_warm_start(problem, nlp_g, w0, p) if slacks else w0, p, lbx, ubx)
-            iters.append(res.iterations if res.ok else problem.shape.max_iter)
-            failed += not res.ok
-            first.append(res.w[problem.acc_idx[0]])
-        first = np.asarray(first)
-        reference = first if reference is None else reference
-        moved = np.nanmax(np.abs(first - reference), axis=1)
-        it = np.asarray(iters)
-        print(json.dumps({"variant": name, "solves": len(it), "iterations_mean": round(float(it.mean()), 2),
-                          "iterations_p95": float(np.percentile(it, 95)), "iterations_p99": round(float(np.percentile(it, 99)), 1),
-                          "failed": failed, "first_control_moved_gt_0.05": int(np.sum(moved > 0.05))}), flush=True)
+        mpc_problem._solver_options = with_fatrop
+        mpc_problem.get_problem.cache_clear()  # rebuild the NLP with these solver options
+        row = _bench_solver(agents, modes, "fatrop", 30, 0, options)
+        print(json.dumps({"setting": label, **{k: round(v, 2) for k, v in row.items() if isinstance(v, float)}}), flush=True)
+    mpc_problem._solver_options = default_options
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 3)
+    main()
