@@ -6,6 +6,7 @@ compared with the primal-only warm start on the bench's 5 crowd seeds × 30 solv
 """
 
 import json
+import time
 
 import numpy as np
 
@@ -14,18 +15,19 @@ from testbed.control import mpc_problem
 
 
 class _WithDuals:
-    """A CasADi solver Function that also passes the previous call's multipliers as the initial ones."""
+    """``MPCProblem.solve`` by the keyword call, passing the previous call's multipliers as the initial ones (the
+    problem's own ``solve`` goes through a function buffer that takes the primal guess only)."""
 
-    def __init__(self, fn):
-        self.fn, self.duals = fn, {}
+    def __init__(self, problem):
+        self.problem, self.duals = problem, {}
 
-    def __call__(self, **kw):
-        out = self.fn(**kw, **self.duals)
+    def __call__(self, solver, w0, p, lbx, ubx):
+        fn, t0 = self.problem.solvers[solver], time.perf_counter()
+        out = fn(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self.problem.lbg, ubg=self.problem.ubg, **self.duals)
         self.duals = {"lam_g0": out["lam_g"], "lam_x0": out["lam_x"]}
-        return out
-
-    def stats(self):
-        return self.fn.stats()
+        st, w = fn.stats(), np.asarray(out["x"], dtype=float).ravel()
+        return mpc_problem.SolveResult(bool(st["success"]), w, int(st["iter_count"]), str(st["return_status"]),
+                                       time.perf_counter() - t0, solver)
 
 
 def iterations(agents: int, options: dict, duals: bool) -> list[int]:
@@ -37,7 +39,7 @@ def iterations(agents: int, options: dict, duals: bool) -> list[int]:
 
             def init(self, shape, _original=original):
                 _original(self, shape)
-                self.solvers = {k: _WithDuals(v) for k, v in self.solvers.items()}
+                self.solve = _WithDuals(self)
 
             mpc_problem.MPCProblem.__init__ = init
         try:
