@@ -115,8 +115,8 @@ class MPCOptions:
         tol: solver convergence tolerance.
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
             under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
-            one-off compile of ~25-35 s per shape and machine (``mpc_problem``). On by default (it is what gets the
-            default 20 × 3 under 10 ms); ``LOOPCAST_MPC_JIT=0`` turns the default off (:func:`jit_default`), and
+            one-off compile of ~25-35 s per shape and machine (``mpc_problem``). On by default (the default 20 × 3's
+            p95 solve 11-12 ms against 17-19 ms uncompiled on a slow day, README); ``LOOPCAST_MPC_JIT=0`` turns the default off (:func:`jit_default`), and
             without a C compiler the MPC warns and runs uncompiled.
         time_budget_s: wall-clock budget of one step's solves; a solve over it counts as late and the
             brake fallback acts (the solution still warm-starts the next step). Default ``inf`` (off):
