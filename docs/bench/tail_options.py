@@ -58,10 +58,9 @@ def slack_warm_start(problem, nlp_g, w0: np.ndarray, p: np.ndarray) -> np.ndarra
     w = w0.copy()
     w[problem.slack_idx.ravel()] = 0.0
     g = np.asarray(nlp_g(w, p)).ravel()
-    starts = 10 + np.arange(n) * (s_n + o_n) + 5 * np.minimum(np.arange(1, n + 1), n - 1)  # stage k's first row
-    agent_rows = starts[:, None] + np.arange(s_n)
-    static_rows = starts[:, None] + s_n + np.arange(o_n)
-    off = np.cumsum([0] + problem.param_sizes)
+    rows = np.flatnonzero(problem.ubg > 0).reshape(n, s_n + o_n)  # the inequality rows, stage by stage (agents first)
+    agent_rows, static_rows = rows[:, :s_n], rows[:, s_n:]
+    off = np.cumsum([0] + problem.param_sizes)  # parameter blocks in pack_params' order: agent_w is the 6th, weights the 10th
     weight = p[off[5]:off[6]].reshape(n, s_n)
     floor = p[off[9]:off[10]][WEIGHT_NAMES.index("min_slack_weight")]
     w[problem.slack_idx[:, 0]] = np.maximum(0.0, np.max(-g[agent_rows] * np.maximum(weight, floor), axis=1))
