@@ -11,7 +11,8 @@ import numpy as np
 from testbed.runs.metrics import METRICS
 from testbed.runs.results import read_records
 
-COLUMNS = ("success", "at_fault", "avoidable_at_fault", "collision", "timeout", "freeze_time_s", "controller_p50_ms", "controller_p95_ms")
+COLUMNS = ("success", "at_fault", "avoidable_at_fault", "collision", "timeout", "freeze_time_s", "controller_p50_ms",
+           "controller_p95_ms", "fallback_rate", "mean_speed_mps")
 
 
 def by_forecaster(run: str) -> dict[str, dict[str, object]]:
@@ -29,4 +30,4 @@ for name in sorted(set(mpc) & set(sampling)):
     keys = sorted(set(mpc[name]) & set(sampling[name]))
     for planner, run in (("mpc", mpc), ("sampling", sampling)):
         vals = [np.nanmean([METRICS[c].fn(run[name][k]) for k in keys]) for c in COLUMNS]
-        print(f"| {name} | {planner} | {len(keys)} | " + " | ".join(f"{v:.3f}" if i < 5 else f"{v:.2f}" for i, v in enumerate(vals)) + " |")
+        print(f"| {name} | {planner} | {len(keys)} | " + " | ".join(f"{v:.3f}" if i < 5 or i > 7 else f"{v:.2f}" for i, v in enumerate(vals)) + " |")

@@ -201,6 +201,15 @@ def freeze_time(rec: EpisodeRecord) -> float:
     return float(((np.abs(r[:, 3]) < FREEZE_SPEED_MPS) & away).sum() * rec.dt_s)
 
 
+@metric("mean_speed_mps", "mean speed m/s", higher_is_better=True)
+def mean_speed(rec: EpisodeRecord) -> float:
+    """Mean robot speed while away from the goal (stops included): two planners with the same stops and fallbacks
+    can still differ in how briskly they drive, which decides timeouts on a fixed-length crossing."""
+    r = rec.robot_array()[1:]
+    away = _distance_to_goal(rec)[1:] > rec.goal_tolerance_m
+    return float(np.abs(r[away, 3]).mean()) if away.any() else float("nan")
+
+
 def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else float("nan")
 

@@ -36,6 +36,8 @@ def test_straight_run_to_goal():
     assert m["min_distance_m"] == pytest.approx(2.0) and m["intrusion_time"] == 0
     assert m["episode_min_ade_m"] == pytest.approx(0.3) and m["episode_min_fde_m"] == pytest.approx(1.0)
     assert m["controller_p50_ms"] == pytest.approx(2.5)
+    assert m["mean_speed_mps"] == pytest.approx(1.0)  # 1 m/s on every step until inside the tolerance circle
+    assert episode_metrics(straight_record(speed=0.5, steps=100))["mean_speed_mps"] == pytest.approx(0.5)
 
 
 def test_at_fault_contact_fails_success_and_counts_once_per_onset():
