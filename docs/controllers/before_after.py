@@ -1,5 +1,6 @@
 """Before / after a controller change on the same episodes: per forecaster, the paired rates, the exact
-McNemar test on at-fault and on success (the same functions as the run report), and mean freeze time.
+McNemar test on at-fault and on success (the same functions as the run report), mean freeze time, mean detour
+(metres that gained nothing towards the goal) and the controller's median p95 time per step.
 
 Usage: python docs/controllers/before_after.py BEFORE_RUN AFTER_RUN [FORECASTER ...]
 """
@@ -26,16 +27,18 @@ def by_forecaster(run: str) -> dict[str, dict[str, object]]:
 before, after = by_forecaster(sys.argv[1]), by_forecaster(sys.argv[2])
 names = sys.argv[3:] or sorted(set(before) & set(after))
 print("| forecaster | episodes | success | at-fault | avoidable at-fault | timeout | collision | freeze s | "
-      "Δ at-fault [95% CI] (worse/better, p) | Δ success (worse/better, p) |")
-print("|---|---|---|---|---|---|---|---|---|---|")
+      "detour m | controller p95 ms | Δ at-fault [95% CI] (worse/better, p) | Δ success (worse/better, p) |")
+print("|---|---|---|---|---|---|---|---|---|---|---|---|")
 for name in names:
     keys = sorted(set(before.get(name, {})) & set(after.get(name, {})))
     if not keys:
         continue
     col = {m: (np.array([METRICS[m].fn(before[name][k]) for k in keys], float),
-               np.array([METRICS[m].fn(after[name][k]) for k in keys], float)) for m in RATES + ("freeze_time_s",)}
+               np.array([METRICS[m].fn(after[name][k]) for k in keys], float)) for m in RATES + ("freeze_time_s", "detour_m", "controller_p95_ms")}
     cells = [f"{col[m][0].mean():.3f} → {col[m][1].mean():.3f}" for m in RATES]
     cells.append(f"{np.nanmean(col['freeze_time_s'][0]):.2f} → {np.nanmean(col['freeze_time_s'][1]):.2f}")
+    cells.append(f"{np.nanmean(col['detour_m'][0]):.2f} → {np.nanmean(col['detour_m'][1]):.2f}")
+    cells.append(f"{np.nanmedian(col['controller_p95_ms'][0]):.1f} → {np.nanmedian(col['controller_p95_ms'][1]):.1f}")
     d, lo, hi = paired_bootstrap(col["at_fault"][1], col["at_fault"][0])
     p, b, c = mcnemar_exact(col["at_fault"][1], col["at_fault"][0])
     ps, bs, cs = mcnemar_exact(col["success"][0], col["success"][1])

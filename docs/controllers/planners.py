@@ -12,7 +12,7 @@ from testbed.runs.metrics import METRICS
 from testbed.runs.results import read_records
 
 COLUMNS = ("success", "at_fault", "avoidable_at_fault", "collision", "timeout", "freeze_time_s", "controller_p50_ms",
-           "controller_p95_ms", "fallback_rate", "mean_speed_mps")
+           "controller_p95_ms", "fallback_rate", "mean_speed_mps", "detour_m")
 
 
 def by_forecaster(run: str) -> dict[str, dict[str, object]]:

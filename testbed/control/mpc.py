@@ -15,7 +15,11 @@ Per step (``act``):
    clears the agent's segment swept over the step, facing the plan, :func:`swept_halfplanes`), and
    the obstacle slots with the boundary points nearest the previous plan;
 3. warm-start from the previous solution shifted by one simulation step (interpolated in
-   time), solve with the primary solver (FATROP), on failure with the fallback one (IPOPT);
+   time), solve with the primary solver (FATROP), on failure with the fallback one (IPOPT). With
+   ``brake_start`` the warm start is the better of two guesses, the shifted plan and a braking one, by
+   :meth:`MPCProblem.merit` (the objective with the slacks just meeting the rows): a local solver stays in
+   the homotopy class of its warm start, and the shifted plan of a robot racing an agent that walks its
+   way keeps it racing (README, "Session 13");
 4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
    the agents' discs apart (``infeasible_slack_m``), brake along the previous plan: decelerate
    at the acceleration limit with the previous plan's turn rate. Counted in ``stats``;
@@ -47,7 +51,8 @@ import numpy as np
 from testbed.control.base import ControlObservation, ControllerStats, Forecast
 from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
-from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
+from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, SolveResult, get_problem
+from testbed.control.rollout import rollout
 from testbed.control.safety import SafetyFilter
 from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots, stage_order, take_stage_rows
 from testbed.scenario.spec import RobotLimits
@@ -127,6 +132,7 @@ class MPCController(PathTracking):
             "detours": 0,
             "safety_overrides": 0,
             "fallback_steps": 0,
+            "brake_starts": 0,
             "used": {"fatrop": 0, "ipopt": 0, "brake": 0},
             "build_s": self._problem.build_s if self._problem else None,
         }
@@ -188,20 +194,15 @@ class MPCController(PathTracking):
         )  # fmt: skip
         self.last_slots = slots
         guess = self._guess(robot, observation.time_s, carrot_s)
-        plan_xy = guess[prob.x_idx[:, :2]]  # world frame (guess is in world frame)
-        static = self.obstacles.nearest_to(np.vstack([robot[None, :2], plan_xy]), o.static_slots, radius_m=3.0)
-        static_all = np.full((o.static_slots, 2), PARK_OFFSET_M) + origin
-        static_all[: len(static)] = static
-        p = self._params(robot, origin, carrot, heading, slots, plan_xy, static_all)
-        w0 = self._to_local(guess, origin)
-
-        results = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
-        if not results[-1].ok:
+        if o.brake_start and not (self._prev is None or self._cold_next):  # module docstring, step 3
+            braking = self._brake_guess(robot)
+            if self._merit(braking, robot, origin, carrot, heading, slots) < self._merit(guess, robot, origin, carrot, heading, slots):
+                guess = braking
+                self._stats["brake_starts"] += 1
+        results = self._solve_from(guess, robot, origin, carrot, heading, slots)
+        if not results[0].ok:
             self._stats["failures"] += 1
-            if o.fallback_solver != "none" and o.fallback_solver != o.solver:
-                results.append(prob.solve(o.fallback_solver, w0, p, self._lbx, self._ubx))
-                if results[-1].ok:
-                    self._stats["rescues"] += 1
+            self._stats["rescues"] += results[-1].ok and len(results) > 1
         elapsed = sum(r.seconds for r in results)
         self._stats["solve_times_ms"].append(1e3 * elapsed)
         self._stats["iterations"].append(sum(max(r.iterations, 0) for r in results))
@@ -228,6 +229,41 @@ class MPCController(PathTracking):
         return self._brake(robot, observation.time_s)
 
     # ---------------------------------------------------------------- helpers
+    def _nlp_from(self, guess: np.ndarray, robot: np.ndarray, origin: np.ndarray, carrot: np.ndarray,
+                  heading: np.ndarray, slots: AgentSlots) -> tuple[np.ndarray, np.ndarray]:
+        """(w0, p) in the solve frame for the world-frame ``guess``: its rows and obstacle points chosen along it."""
+        o, prob = self.options, self.problem
+        plan_xy = guess[prob.x_idx[:, :2]]
+        static = self.obstacles.nearest_to(np.vstack([robot[None, :2], plan_xy]), o.static_slots, radius_m=3.0)
+        static_all = np.full((o.static_slots, 2), PARK_OFFSET_M) + origin
+        static_all[: len(static)] = static
+        return self._to_local(guess, origin), self._params(robot, origin, carrot, heading, slots, plan_xy, static_all)
+
+    def _merit(self, guess: np.ndarray, *context) -> float:
+        """The objective the guess would score with its slacks just meeting its rows (:meth:`MPCProblem.merit`)."""
+        return self.problem.merit(*self._nlp_from(guess, *context))
+
+    def _solve_from(self, guess: np.ndarray, robot: np.ndarray, origin: np.ndarray, carrot: np.ndarray,
+                    heading: np.ndarray, slots: AgentSlots) -> list[SolveResult]:
+        """The primary solve from the world-frame ``guess``, then the fallback solver's when the primary one fails."""
+        o, prob = self.options, self.problem
+        w0, p = self._nlp_from(guess, robot, origin, carrot, heading, slots)
+        results = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
+        if not results[-1].ok and o.fallback_solver not in ("none", o.solver):
+            results.append(prob.solve(o.fallback_solver, w0, p, self._lbx, self._ubx))
+        return results
+
+    def _brake_guess(self, robot: np.ndarray) -> np.ndarray:
+        """World-frame initial guess that brakes at the acceleration limit and eases ω to 0 (``rollout`` on the MPC
+        grid), then stands."""
+        prob, o = self.problem, self.options
+        states = rollout(robot[:5], np.zeros(o.horizon_steps), np.zeros(o.horizon_steps), self.limits, o.step_s)[0]
+        states[:, 2] = robot[2] + np.concatenate([[0.0], np.cumsum(np.angle(np.exp(1j * np.diff(states[:, 2]))))])
+        w = np.zeros(prob.n_w)
+        w[prob.x_idx] = states
+        w[prob.acc_idx] = np.diff(states[:, 3:5], axis=0) / o.step_s
+        return w
+
     def _params(self, robot: np.ndarray, origin: np.ndarray, carrot: np.ndarray, heading: np.ndarray,
                 slots: AgentSlots, plan_xy: np.ndarray, static_all: np.ndarray) -> np.ndarray:
         """The NLP's parameter vector (solve frame: ``origin`` at 0); with ``stage_rows`` the agent rows

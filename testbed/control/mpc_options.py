@@ -130,6 +130,11 @@ class MPCOptions:
         reroute_distance_m: re-extract the global path from the robot when it is this far from it.
         stuck_s: after standing still this long away from the goal, plan the global path again around the
             standing agents (freezing-robot recovery, ``PathTracking._detour_if_stuck``; inf: never).
+        brake_start: warm-start each step from the better of the shifted previous plan and a braking guess (brake at
+            the limit, then stand), by the objective each would score with its slacks just meeting the rows
+            (``MPCProblem.merit``; one solve, two cheap evaluations). The shifted plan holds the solver in its
+            homotopy class: beside an agent walking the robot's way it races the agent rather than letting it pass,
+            and is carried metres off its route (README, "Session 13").
         w_track: weight of the squared distance to the carrot, per step.
         w_terminal: extra weight of the squared distance to the last carrot.
         w_heading: weight of the heading misalignment 1 - cos(θ - path direction at the carrot), per step.
@@ -180,6 +185,7 @@ class MPCOptions:
     obstacle_spacing_m: float = 0.2
     reroute_distance_m: float = 2.0
     stuck_s: float = 2.0
+    brake_start: bool = False
     w_track: float = 1.0
     w_terminal: float = 5.0
     w_heading: float = 0.2
@@ -204,7 +210,7 @@ class MPCOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"MPCOptions.{name} must be an int, got {value!r}")
-        for name in ("jit", "safety_filter"):  # a string such as "false" would otherwise count as True
+        for name in ("jit", "safety_filter", "brake_start"):  # a string such as "false" would otherwise count as True
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"MPCOptions.{name} must be True or False, got {getattr(self, name)!r}")
         check_ranges(self, _RANGES)

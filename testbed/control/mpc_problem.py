@@ -99,7 +99,8 @@ class ProblemShape:
 
 @dataclass(frozen=True)
 class SolveResult:
-    """One solver call. Attributes: ok, w (decision vector), iterations, status, seconds, solver."""
+    """One solver call. Attributes: ok, w (decision vector), iterations, status, seconds, solver, f (the objective
+    at ``w``; nan when the call failed)."""
 
     ok: bool
     w: np.ndarray
@@ -107,6 +108,7 @@ class SolveResult:
     status: str
     seconds: float
     solver: str
+    f: float = float("nan")
 
 
 def _rk4(x: ca.SX, u: ca.SX, dt: float) -> ca.SX:
@@ -194,6 +196,11 @@ class MPCProblem:
         g_all = ca.vertcat(*g)
         self.lbg = np.zeros(g_all.numel())
         self.ubg = np.where(np.asarray(eq), 0.0, np.inf)
+        self._f_and_g = ca.Function("f_and_g", [w_all, p_all], [cost, g_all])  # for :meth:`merit`
+        slack_cols = ca.jacobian(g_all, w_all).sparsity().get_triplet()  # (rows, cols) of the structural nonzeros
+        is_slack = np.isin(np.asarray(slack_cols[1]), self.slack_idx.ravel())
+        self._slack_rows = np.asarray(slack_cols[0])[is_slack]  # each inequality row with a slack, and that slack
+        self._slack_of_row = np.asarray(slack_cols[1])[is_slack]
         nlp = {"x": w_all, "p": p_all, "f": cost, "g": g_all}
         self.solvers: dict[str, ca.Function] = {}
         self.jit_file: Path | None = None  # the compiled primary solver's cache file, when ``shape.jit``
@@ -247,11 +254,32 @@ class MPCProblem:
     def solve(self, solver: str, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> SolveResult:
         """One solver call; never raises for a numerical failure (``ok`` is False instead)."""
         t0 = time.perf_counter()
-        w, ret, st = self._buffers[solver].solve(w0, p, lbx, ubx)
+        w, f, ret, st = self._buffers[solver].solve(w0, p, lbx, ubx)
         ok = ret == 0 and bool(st.get("success", False)) and bool(np.isfinite(w).all())
         status = str(st.get("return_status", "")) if ret == 0 else "error: evaluation failed (NaN/inf in the NLP's functions)"
         iters = int(st.get("iter_count", -1)) if ret == 0 else -1
-        return SolveResult(ok, w if ret == 0 else np.full(self.n_w, np.nan), iters, status, time.perf_counter() - t0, solver)
+        if ret != 0:
+            w, f = np.full(self.n_w, np.nan), float("nan")
+        return SolveResult(ok, w, iters, status, time.perf_counter() - t0, solver, f)
+
+    def least_slacks(self, w0: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """``w0`` with every slack at the least value that meets its rows (the guess's own slacks ignored). Read off
+        the NLP's own constraints: each row is linear in its slack, so one evaluation with the slacks at 1 gives
+        their scale (the probability weighting of the agent rows included)."""
+        w = np.array(w0, float)
+        w[self.slack_idx.ravel()] = 0.0
+        g0 = np.asarray(self._f_and_g(w, p)[1]).ravel()[self._slack_rows]
+        w[self.slack_idx.ravel()] = 1.0
+        scale = np.asarray(self._f_and_g(w, p)[1]).ravel()[self._slack_rows] - g0
+        need = np.zeros(self.n_w)
+        np.maximum.at(need, self._slack_of_row, np.maximum(-g0, 0.0) / np.maximum(scale, 1e-12))
+        w[self.slack_idx.ravel()] = need[self.slack_idx.ravel()]
+        return w
+
+    def merit(self, w0: np.ndarray, p: np.ndarray) -> float:
+        """The objective at the guess ``w0`` with its slacks at :meth:`least_slacks`: what the warm start would score
+        if only its slacks moved (the dynamics gaps left as they are)."""
+        return float(self._f_and_g(self.least_slacks(w0, p), p)[0])
 
     def stats(self, solver: str) -> dict:
         """The solver's statistics of its last :meth:`solve` (CasADi's ``nlpsol`` stats: iterations, times per
@@ -274,15 +302,15 @@ class _SolverBuffer:
             self._buffer.set_res(i, memoryview(r))
         self._args["lbg"][:], self._args["ubg"][:] = lbg, ubg
 
-    def solve(self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> tuple[np.ndarray, int, dict]:
-        """(solution copy, CasADi's return code: 0 unless an evaluation failed, stats)."""
+    def solve(self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> tuple[np.ndarray, float, int, dict]:
+        """(solution copy, objective, CasADi's return code: 0 unless an evaluation failed, stats)."""
         a = self._args
         a["x0"][:], a["p"][:], a["lbx"][:], a["ubx"][:] = w0, p, lbx, ubx
         try:
             self._trigger()
         except RuntimeError:  # an evaluation error CasADi treats as fatal
-            return self._res["x"].copy(), -1, {}
-        return self._res["x"].copy(), int(self._buffer.ret()), self.stats()
+            return self._res["x"].copy(), float("nan"), -1, {}
+        return self._res["x"].copy(), float(self._res["f"][0]), int(self._buffer.ret()), self.stats()
 
     def stats(self) -> dict:
         return dict(self._buffer.stats())

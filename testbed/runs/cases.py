@@ -28,7 +28,7 @@ from testbed.world.scene import Scene
 
 __all__ = [
     "AGENT_RADIUS_M", "Case", "CaseResult", "ControlObservation", "RobotState", "bimodal_case", "biker_track_end_case",
-    "case_episode", "case_record", "clip_command", "ending_track", "head_on_case", "obstacle_case", "overlap_case",
+    "case_episode", "case_record", "clip_command", "ending_track", "escort_case", "head_on_case", "obstacle_case", "overlap_case",
     "plaza_scene", "polyline_track", "run_case", "spawn_on_robot_case", "spawned_track", "step_unicycle", "turning_track",
     "visible_head_on_case",
 ]
@@ -317,3 +317,20 @@ def visible_head_on_case() -> Case:
     a robot that keeps driving (contact after ~4 s; braking at first sight stops it in 0.67 s)."""
     walker = polyline_track(np.array([[12.0, 10.0], [-10.0, 10.0]]), 1.2)
     return Case("visible_head_on", plaza_scene(), _scenario((2.0, 10.0, 0.0), (18.0, 10.0)), [walker], prediction="cv", duration_s=8.0)
+
+
+def escort_case(fan_rad: float = 0.35, modes: int = 3) -> Case:
+    """(8) A pedestrian crosses just ahead of the robot at its own pace: it walks +x at 1.1 m/s along y = 6.8, from
+    2 m left of the robot, which stands at (5, 5) facing its goal 10 m up (+y). Predicted by ``modes`` constant-velocity
+    modes fanned over ±``fan_rad``, equally likely (cv-noise's kind of forecast); the truth is the middle one. Letting
+    it pass costs ~2 s; racing it to get round its front carries the robot along with it (session 13's SDD escorts)."""
+    start, velocity = np.array([3.0, 6.8]), np.array([1.1, 0.0])
+
+    def track(angle: float) -> Callable[[float], np.ndarray]:
+        c, s = np.cos(angle), np.sin(angle)
+        v = np.array([c * velocity[0] - s * velocity[1], s * velocity[0] + c * velocity[1]])
+        return lambda t: start + np.asarray(t, float)[..., None] * v
+
+    fan = [track(a) for a in np.linspace(-fan_rad, fan_rad, modes)]
+    return Case("escort", plaza_scene(), _scenario((5.0, 5.0, np.pi / 2), (5.0, 15.0)), [track(0.0)], [fan],
+                [[1.0 / modes] * modes], "modes", 20.0)

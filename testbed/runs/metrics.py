@@ -184,6 +184,17 @@ def path_ratio(rec: EpisodeRecord) -> float:
     return path_length(rec) / max(straight, 1e-9)
 
 
+@metric("detour_m", "detour m", table=True, higher_is_better=False)
+def detour(rec: EpisodeRecord) -> float:
+    """Metres driven that did not bring the robot closer to its goal: path length (to the goal, or the whole episode)
+    less the distance gained. Unlike ``path_ratio`` it counts the episodes that never arrive, such as a robot carried
+    along beside an agent walking its way (README, "Session 13"); 0 for a straight drive at the goal."""
+    dist = _distance_to_goal(rec)
+    end = goal_step(rec)
+    last = end if end is not None else len(dist) - 1
+    return max(0.0, path_length(rec) - float(dist[0] - dist[last]))
+
+
 @metric("mean_abs_jerk", "jerk m/s³", table=True, higher_is_better=False)
 def mean_abs_jerk(rec: EpisodeRecord) -> float:
     """Mean |d³s/dt³| of the robot's linear motion (m/s³), from the recorded speeds."""

@@ -1,5 +1,6 @@
 """Closed-loop metrics on hand-built episode records with known answers, and the run folder's durability."""
 
+import dataclasses
 import json
 import math
 
@@ -38,6 +39,19 @@ def test_straight_run_to_goal():
     assert m["controller_p50_ms"] == pytest.approx(2.5)
     assert m["mean_speed_mps"] == pytest.approx(1.0)  # 1 m/s on every step until inside the tolerance circle
     assert episode_metrics(straight_record(speed=0.5, steps=100))["mean_speed_mps"] == pytest.approx(0.5)
+    assert m["detour_m"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_detour_counts_the_metres_that_gained_nothing_even_without_arriving():
+    """3 m away from the goal and back, then 1 m towards it, never arriving: 7 m driven, 1 m gained, 6 m of detour;
+    ``path_ratio`` has nothing to say about it (NaN)."""
+    rec = straight_record(steps=70, goal=(10.0, 0.0))
+    xs = np.r_[np.linspace(0.0, -3.0, 31), np.linspace(-3.0, 0.0, 31)[1:], np.linspace(0.0, 1.0, 11)[1:]]
+    robot = np.asarray(rec.robot)
+    robot[:, 0] = xs
+    m = episode_metrics(dataclasses.replace(rec, robot=robot.tolist()))
+    assert m["success"] == 0 and math.isnan(m["path_ratio"])
+    assert m["detour_m"] == pytest.approx(6.0)
 
 
 def test_at_fault_contact_fails_success_and_counts_once_per_onset():

@@ -402,3 +402,56 @@ def test_buffered_solve_gives_the_keyword_calls_solution_and_stats():
         want = fn(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=problem.lbg, ubg=problem.ubg)
         assert got.ok and got.iterations == got_iterations == fn.stats()["iter_count"]
         np.testing.assert_array_equal(got.w, np.asarray(want["x"]).ravel())
+        assert got.f == float(want["f"])  # the objective the brake start compares
+
+
+def test_brake_start_lets_a_crossing_pedestrian_pass_instead_of_racing_it():
+    """Session 13's SDD escorts, made analytic (``cases.escort_case``): a pedestrian crosses just ahead at the robot's
+    pace under a fan of equally likely modes. Warm-started from its shifted plan, the MPC races it and is carried ~3 m
+    off its route; starting from a braking guess where that scores better lets it pass, keeps further from it and
+    arrives sooner."""
+    default = cases.run_case(cases.escort_case(), MPCController())
+    braking_too = cases.run_case(cases.escort_case(), MPCController(brake_start=True))
+    assert default.reached_goal() and braking_too.reached_goal()
+    assert default.robot[:, 0].max() > 7.0  # escorted: > 2 m to the pedestrian's side of x = 5
+    assert braking_too.robot[:, 0].max() < 5.5
+    assert braking_too.times[-1] < default.times[-1] - 1.5
+    assert np.nanmin(braking_too.surface_distance()) > np.nanmin(default.surface_distance()) + 0.3
+    assert braking_too.stats["brake_starts"] > 0 and default.stats["brake_starts"] == 0
+
+
+def test_brake_guess_brakes_at_the_limit_and_stands():
+    """The second warm start: speed falls by the acceleration limit per MPC step to 0 and stays there, ω eases to 0,
+    its controls are the states' differences, and the heading stays continuous with the robot's."""
+    mpc = MPCController()
+    mpc.reset(cases.head_on_case().scenario, cases.plaza_scene())
+    robot = np.array([1.0, 2.0, 3.1, 1.1, 0.8])
+    w = mpc._brake_guess(robot)
+    prob, o, lim = mpc.problem, mpc.options, mpc.limits
+    states, acc = w[prob.x_idx], w[prob.acc_idx]
+    np.testing.assert_allclose(states[0], robot)
+    dv = lim.accel_max_mps2 * o.step_s
+    np.testing.assert_allclose(states[:, 3], np.maximum(robot[3] - dv * np.arange(o.horizon_steps + 1), 0.0), atol=1e-12)
+    assert states[-1, 4] == 0.0 and np.all(np.abs(np.diff(states[:, 2])) < 0.5)
+    np.testing.assert_allclose(acc * o.step_s, np.diff(states[:, 3:5], axis=0))
+    assert np.all(acc[:, 0] >= -lim.accel_max_mps2 - 1e-12)
+
+
+def test_least_slacks_just_meet_every_row_and_merit_is_the_objective_there():
+    """On the bench crowd's recorded NLPs: with :meth:`least_slacks` every inequality row holds and each positive slack
+    has a row it just meets; at a converged solution (its slacks already least) the merit is the solver's objective."""
+    from testbed.bench.mpc import recorded_nlps
+
+    shape, record = recorded_nlps(5, 3, {"stage_rows": 0}, seeds=1, solves=6)
+    problem = get_problem(shape)
+    ineq = problem.ubg > 0
+    for w0, p, lbx, ubx in record:
+        w = problem.least_slacks(w0 + 0.3, p)  # shifted 0.3 m (and rad, m/s): some rows cut, some slacks needed
+        g = np.asarray(problem._f_and_g(w, p)[1]).ravel()
+        assert g[ineq].min() > -1e-9
+        for j in problem.slack_idx.ravel():
+            if w[j] > 0:
+                assert np.abs(g[problem._slack_rows[problem._slack_of_row == j]]).min() < 1e-9
+        sol = problem.solve("fatrop", w0, p, lbx, ubx)
+        # equal to the solver's tolerance: its slacks sit ~1e-6 from least, times the penalty weight 1000
+        assert sol.ok and problem.merit(sol.w, p) == pytest.approx(sol.f, abs=2e-3)
