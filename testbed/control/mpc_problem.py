@@ -196,11 +196,7 @@ class MPCProblem:
         g_all = ca.vertcat(*g)
         self.lbg = np.zeros(g_all.numel())
         self.ubg = np.where(np.asarray(eq), 0.0, np.inf)
-        self._f_and_g = ca.Function("f_and_g", [w_all, p_all], [cost, g_all])  # for :meth:`merit`
-        slack_cols = ca.jacobian(g_all, w_all).sparsity().get_triplet()  # (rows, cols) of the structural nonzeros
-        is_slack = np.isin(np.asarray(slack_cols[1]), self.slack_idx.ravel())
-        self._slack_rows = np.asarray(slack_cols[0])[is_slack]  # each inequality row with a slack, and that slack
-        self._slack_of_row = np.asarray(slack_cols[1])[is_slack]
+        self._least = _CallBuffer(_least_slack_function(w_all, p_all, cost, g_all, self.slack_idx.ravel()))
         nlp = {"x": w_all, "p": p_all, "f": cost, "g": g_all}
         self.solvers: dict[str, ca.Function] = {}
         self.jit_file: Path | None = None  # the compiled primary solver's cache file, when ``shape.jit``
@@ -263,23 +259,15 @@ class MPCProblem:
         return SolveResult(ok, w, iters, status, time.perf_counter() - t0, solver, f)
 
     def least_slacks(self, w0: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """``w0`` with every slack at the least value that meets its rows (the guess's own slacks ignored). Read off
-        the NLP's own constraints: each row is linear in its slack, so one evaluation with the slacks at 1 gives
-        their scale (the probability weighting of the agent rows included)."""
+        """``w0`` with every slack at the least value that meets its rows (the guess's own slacks ignored)."""
         w = np.array(w0, float)
-        w[self.slack_idx.ravel()] = 0.0
-        g0 = np.asarray(self._f_and_g(w, p)[1]).ravel()[self._slack_rows]
-        w[self.slack_idx.ravel()] = 1.0
-        scale = np.asarray(self._f_and_g(w, p)[1]).ravel()[self._slack_rows] - g0
-        need = np.zeros(self.n_w)
-        np.maximum.at(need, self._slack_of_row, np.maximum(-g0, 0.0) / np.maximum(scale, 1e-12))
-        w[self.slack_idx.ravel()] = need[self.slack_idx.ravel()]
+        w[self.slack_idx.ravel()] = self._least(w0, p)[1]
         return w
 
     def merit(self, w0: np.ndarray, p: np.ndarray) -> float:
         """The objective at the guess ``w0`` with its slacks at :meth:`least_slacks`: what the warm start would score
-        if only its slacks moved (the dynamics gaps left as they are)."""
-        return float(self._f_and_g(self.least_slacks(w0, p), p)[0])
+        if only its slacks moved (the dynamics gaps left as they are). One compiled-free SX call, ~0.1 ms."""
+        return float(self._least(w0, p)[0][0])
 
     def stats(self, solver: str) -> dict:
         """The solver's statistics of its last :meth:`solve` (CasADi's ``nlpsol`` stats: iterations, times per
@@ -314,6 +302,41 @@ class _SolverBuffer:
 
     def stats(self) -> dict:
         return dict(self._buffer.stats())
+
+
+def _least_slack_function(w: ca.SX, p: ca.SX, cost: ca.SX, g: ca.SX, slack_idx: np.ndarray) -> ca.Function:
+    """(w, p) -> (cost, slacks) with each slack at the least value that meets its rows: every row is linear in its
+    one slack, so that value is the largest of -g/(∂g/∂s) over its rows at s = 0, floored at 0. Built from the NLP's
+    own cost and constraints, so no formula is written twice."""
+    slacks = w[slack_idx.tolist()]
+    zero = ca.substitute(g, slacks, ca.DM.zeros(len(slack_idx)))
+    jac = ca.jacobian(g, slacks)
+    rows, cols = (np.asarray(a) for a in jac.sparsity().get_triplet())
+    need = []
+    for j in range(len(slack_idx)):
+        r = rows[cols == j].tolist()
+        need.append(ca.mmax(ca.fmax(-zero[r] / jac[r, j], 0)) if r else ca.SX(0))
+    need = ca.vertcat(*need)
+    return ca.Function("least_slacks", [w, p], [ca.substitute(cost, slacks, need), need])
+
+
+class _CallBuffer:
+    """A CasADi function called through its buffer on numpy arrays (see :class:`_SolverBuffer`)."""
+
+    def __init__(self, fn: ca.Function):
+        self._args = [np.zeros(fn.size1_in(i)) for i in range(fn.n_in())]
+        self._res = [np.zeros(fn.numel_out(i)) for i in range(fn.n_out())]
+        self._buffer, self._trigger = fn.buffer()
+        for i, a in enumerate(self._args):
+            self._buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self._res):
+            self._buffer.set_res(i, memoryview(r))
+
+    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
+        for a, x in zip(self._args, inputs):
+            a[:] = x
+        self._trigger()
+        return [r.copy() for r in self._res]
 
 
 def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dict:

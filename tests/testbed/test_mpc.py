@@ -447,11 +447,15 @@ def test_least_slacks_just_meet_every_row_and_merit_is_the_objective_there():
     ineq = problem.ubg > 0
     for w0, p, lbx, ubx in record:
         w = problem.least_slacks(w0 + 0.3, p)  # shifted 0.3 m (and rad, m/s): some rows cut, some slacks needed
-        g = np.asarray(problem._f_and_g(w, p)[1]).ravel()
+        g = np.asarray(problem.solvers["fatrop"].get_function("nlp_g")(w, p)).ravel()
         assert g[ineq].min() > -1e-9
+        slack_rows = problem.ubg > 0
         for j in problem.slack_idx.ravel():
-            if w[j] > 0:
-                assert np.abs(g[problem._slack_rows[problem._slack_of_row == j]]).min() < 1e-9
+            if w[j] > 0:  # some row of this slack is met with equality; lowering the slack would break it
+                lower = w.copy()
+                lower[j] *= 0.999
+                g_lower = np.asarray(problem.solvers["fatrop"].get_function("nlp_g")(lower, p)).ravel()
+                assert g_lower[slack_rows].min() < -1e-12 and np.abs(g[slack_rows]).min() < 1e-9
         sol = problem.solve("fatrop", w0, p, lbx, ubx)
         # equal to the solver's tolerance: its slacks sit ~1e-6 from least, times the penalty weight 1000
         assert sol.ok and problem.merit(sol.w, p) == pytest.approx(sol.f, abs=2e-3)
