@@ -51,7 +51,7 @@ import numpy as np
 from testbed.control.base import ControlObservation, ControllerStats, Forecast
 from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
-from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, SolveResult, get_problem
+from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
 from testbed.control.rollout import rollout
 from testbed.control.safety import SafetyFilter
 from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots, stage_order, take_stage_rows
@@ -193,13 +193,16 @@ class MPCController(PathTracking):
             o.min_mode_probability, self.limits.radius_m, o.safety_margin_m, self.limits.v_max_mps, o.mode_selection,
         )  # fmt: skip
         self.last_slots = slots
-        guess = self._guess(robot, observation.time_s, carrot_s)
+        context = (robot, origin, carrot, heading, slots)
+        w0, p = self._nlp_from(self._guess(robot, observation.time_s, carrot_s), *context)
         if o.brake_start and not (self._prev is None or self._cold_next):  # module docstring, step 3
-            braking = self._brake_guess(robot)
-            if self._merit(braking, robot, origin, carrot, heading, slots) < self._merit(guess, robot, origin, carrot, heading, slots):
-                guess = braking
+            w0_brake, p_brake = self._nlp_from(self._brake_guess(robot), *context)
+            if prob.merit(w0_brake, p_brake) < prob.merit(w0, p):
+                w0, p = w0_brake, p_brake
                 self._stats["brake_starts"] += 1
-        results = self._solve_from(guess, robot, origin, carrot, heading, slots)
+        results = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
+        if not results[-1].ok and o.fallback_solver not in ("none", o.solver):
+            results.append(prob.solve(o.fallback_solver, w0, p, self._lbx, self._ubx))
         if not results[0].ok:
             self._stats["failures"] += 1
             self._stats["rescues"] += results[-1].ok and len(results) > 1
@@ -238,20 +241,6 @@ class MPCController(PathTracking):
         static_all = np.full((o.static_slots, 2), PARK_OFFSET_M) + origin
         static_all[: len(static)] = static
         return self._to_local(guess, origin), self._params(robot, origin, carrot, heading, slots, plan_xy, static_all)
-
-    def _merit(self, guess: np.ndarray, *context) -> float:
-        """The objective the guess would score with its slacks just meeting its rows (:meth:`MPCProblem.merit`)."""
-        return self.problem.merit(*self._nlp_from(guess, *context))
-
-    def _solve_from(self, guess: np.ndarray, robot: np.ndarray, origin: np.ndarray, carrot: np.ndarray,
-                    heading: np.ndarray, slots: AgentSlots) -> list[SolveResult]:
-        """The primary solve from the world-frame ``guess``, then the fallback solver's when the primary one fails."""
-        o, prob = self.options, self.problem
-        w0, p = self._nlp_from(guess, robot, origin, carrot, heading, slots)
-        results = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
-        if not results[-1].ok and o.fallback_solver not in ("none", o.solver):
-            results.append(prob.solve(o.fallback_solver, w0, p, self._lbx, self._ubx))
-        return results
 
     def _brake_guess(self, robot: np.ndarray) -> np.ndarray:
         """World-frame initial guess that brakes at the acceleration limit and eases ω to 0 (``rollout`` on the MPC

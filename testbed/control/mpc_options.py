@@ -134,7 +134,8 @@ class MPCOptions:
             the limit, then stand), by the objective each would score with its slacks just meeting the rows
             (``MPCProblem.merit``; one solve, two cheap evaluations). The shifted plan holds the solver in its
             homotopy class: beside an agent walking the robot's way it races the agent rather than letting it pass,
-            and is carried metres off its route (README, "Session 13").
+            and is carried metres off its route (README, "Session 13"). Off by default: on the non-test videos it
+            halved the detours and cut contacts by a sixth, but not the timeouts, and raised the oracle's freeze time.
         w_track: weight of the squared distance to the carrot, per step.
         w_terminal: extra weight of the squared distance to the last carrot.
         w_heading: weight of the heading misalignment 1 - cos(θ - path direction at the carrot), per step.
