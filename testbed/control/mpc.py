@@ -35,7 +35,7 @@ slower but robust) is the fallback solver. The default is 20 agents × 3 modes t
 stage (session 10): faster than the earlier 10 × 3 with a row per slot in every bench crowd; a dense crowd
 costs iterations, not the slots (README, "Solve times", session 10). Half-plane rows are faster still, but
 were not adopted (session 9). ``jit=True`` compiles the NLP's functions to C (cached on disk per shape):
-the same solutions in ~0.7× the solve time (session 11); off by default.
+the same solutions in ~0.6-0.7× the solve time (session 11); on by default since session 12.
 
 The command sent for the next simulation step is (v, ω) of the plan after ``dt_s``:
 ``v_0 + a_0·dt_s``, ``ω_0 + α_0·dt_s``. All solves run in a frame centred on the robot's

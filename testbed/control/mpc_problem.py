@@ -266,7 +266,8 @@ class MPCProblem:
 
     def merit(self, w0: np.ndarray, p: np.ndarray) -> float:
         """The objective at the guess ``w0`` with its slacks at :meth:`least_slacks`: what the warm start would score
-        if only its slacks moved (the dynamics gaps left as they are). One compiled-free SX call, ~0.1 ms."""
+        if only its slacks moved (the dynamics gaps left as they are). One call of an uncompiled SX function: 0.07 ms at
+        the median on the bench crowd's 60 recorded NLPs at 20 × 3 (throw-away timing)."""
         return float(self._least(w0, p)[0][0])
 
     def stats(self, solver: str) -> dict:

@@ -320,10 +320,11 @@ def visible_head_on_case() -> Case:
 
 
 def escort_case(fan_rad: float = 0.35, modes: int = 3) -> Case:
-    """(8) A pedestrian crosses just ahead of the robot at its own pace: it walks +x at 1.1 m/s along y = 6.8, from
-    2 m left of the robot, which stands at (5, 5) facing its goal 10 m up (+y). Predicted by ``modes`` constant-velocity
-    modes fanned over ±``fan_rad``, equally likely (cv-noise's kind of forecast); the truth is the middle one. Letting
-    it pass costs ~2 s; racing it to get round its front carries the robot along with it (session 13's SDD escorts)."""
+    """(8) A pedestrian crosses 1.8 m ahead of the robot at about its pace: it walks +x at 1.1 m/s along y = 6.8,
+    starting 2 m to the robot's left; the robot stands at (5, 5) facing its goal 10 m up (+y). Predicted by ``modes``
+    constant-velocity modes fanned over ±``fan_rad``, equally likely (cv-noise's kind of forecast); the truth is the
+    middle one. Letting it pass costs a short wait; racing it to get round its front carries the robot along with it
+    (session 13's SDD escorts)."""
     start, velocity = np.array([3.0, 6.8]), np.array([1.1, 0.0])
 
     def track(angle: float) -> Callable[[float], np.ndarray]:
