@@ -459,3 +459,11 @@ def test_least_slacks_just_meet_every_row_and_merit_is_the_objective_there():
         sol = problem.solve("fatrop", w0, p, lbx, ubx)
         # equal to the solver's tolerance: its slacks sit ~1e-6 from least, times the penalty weight 1000
         assert sol.ok and problem.merit(sol.w, p) == pytest.approx(sol.f, abs=2e-3)
+
+
+@pytest.mark.parametrize("options", [{"agent_constraint": "halfplane"}, {"static_slots": 0}, {"stage_rows": 0, "max_agents": 2}])
+def test_brake_start_runs_with_every_row_layout(options):
+    """The least-slack merit is built from whatever rows the shape has (half-planes, no obstacle rows, a row per
+    slot): the brake start must run and reach the goal in each."""
+    result = cases.run_case(cases.escort_case(), MPCController(brake_start=True, **options))
+    assert result.reached_goal() and result.stats["failures"] == 0
