@@ -276,19 +276,33 @@ class MPCProblem:
         return self._buffers[solver].stats()
 
 
-class _SolverBuffer:
-    """A solver called through CasADi's function buffer: its inputs and outputs are numpy arrays the solver reads
-    and writes in place. The usual keyword call converts each numpy vector to a CasADi matrix and back (~0.15 ms
-    per 1,000-long vector, ~0.5 ms per solve at 20 × 3); the solutions are the same to the last bit."""
+class _CallBuffer:
+    """A CasADi function called through its buffer: its inputs and outputs are numpy arrays the function reads and
+    writes in place. The usual keyword call converts each numpy vector to a CasADi matrix and back (~0.15 ms per
+    1,000-long vector, ~0.5 ms per solve at 20 × 3); the results are the same to the last bit."""
 
-    def __init__(self, fn: ca.Function, lbg: np.ndarray, ubg: np.ndarray):
+    def __init__(self, fn: ca.Function):
         self._args = {name: np.zeros(fn.size1_in(i)) for i, name in enumerate(fn.name_in())}
-        self._res = {name: np.zeros(fn.size1_out(i)) for i, name in enumerate(fn.name_out())}
+        self._res = {name: np.zeros(fn.numel_out(i)) for i, name in enumerate(fn.name_out())}
         self._buffer, self._trigger = fn.buffer()
         for i, a in enumerate(self._args.values()):
             self._buffer.set_arg(i, memoryview(a))
         for i, r in enumerate(self._res.values()):
             self._buffer.set_res(i, memoryview(r))
+
+    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
+        """Copies of the outputs for ``inputs`` in the function's input order."""
+        for a, x in zip(self._args.values(), inputs):
+            a[:] = x
+        self._trigger()
+        return [r.copy() for r in self._res.values()]
+
+
+class _SolverBuffer(_CallBuffer):
+    """An ``nlpsol`` solver through its buffer, its constraint bounds set once."""
+
+    def __init__(self, fn: ca.Function, lbg: np.ndarray, ubg: np.ndarray):
+        super().__init__(fn)
         self._args["lbg"][:], self._args["ubg"][:] = lbg, ubg
 
     def solve(self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> tuple[np.ndarray, float, int, dict]:
@@ -319,25 +333,6 @@ def _least_slack_function(w: ca.SX, p: ca.SX, cost: ca.SX, g: ca.SX, slack_idx: 
         need.append(ca.mmax(ca.fmax(-zero[r] / jac[r, j], 0)) if r else ca.SX(0))
     need = ca.vertcat(*need)
     return ca.Function("least_slacks", [w, p], [ca.substitute(cost, slacks, need), need])
-
-
-class _CallBuffer:
-    """A CasADi function called through its buffer on numpy arrays (see :class:`_SolverBuffer`)."""
-
-    def __init__(self, fn: ca.Function):
-        self._args = [np.zeros(fn.size1_in(i)) for i in range(fn.n_in())]
-        self._res = [np.zeros(fn.numel_out(i)) for i in range(fn.n_out())]
-        self._buffer, self._trigger = fn.buffer()
-        for i, a in enumerate(self._args):
-            self._buffer.set_arg(i, memoryview(a))
-        for i, r in enumerate(self._res):
-            self._buffer.set_res(i, memoryview(r))
-
-    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
-        for a, x in zip(self._args, inputs):
-            a[:] = x
-        self._trigger()
-        return [r.copy() for r in self._res]
 
 
 def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dict:
