@@ -20,9 +20,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import testbed.control.mpc_problem as mpc_problem  # noqa: E402
 from iteration_tail import record  # noqa: E402
-from testbed.control.mpc_problem import WEIGHT_NAMES  # noqa: E402
 
-VARIANTS = {  # name: (extra FATROP options, warm-start slacks that meet every row)
+VARIANTS = {  # name: (extra FATROP options, warm-start slacks that just meet every row: MPCProblem.least_slacks)
     "default": ({}, False),
     "mu_init 0.1": ({"mu_init": 0.1}, False),
     "mu_init 0.03": ({"mu_init": 0.03}, False),
@@ -52,32 +51,15 @@ def build(shape, extra: dict, tag: int) -> mpc_problem.MPCProblem:
         mpc_problem._solver_options = default
 
 
-def slack_warm_start(problem, nlp_g, w0: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """``w0`` with each stage's two slacks set to the least that meets all its agent / obstacle rows."""
-    n, s_n, o_n = problem.shape.horizon_steps, problem.shape.agent_slots, problem.shape.static_slots
-    w = w0.copy()
-    w[problem.slack_idx.ravel()] = 0.0
-    g = np.asarray(nlp_g(w, p)).ravel()
-    rows = np.flatnonzero(problem.ubg > 0).reshape(n, s_n + o_n)  # the inequality rows, stage by stage (agents first)
-    agent_rows, static_rows = rows[:, :s_n], rows[:, s_n:]
-    off = np.cumsum([0] + problem.param_sizes)  # parameter blocks in pack_params' order: agent_w is the 6th, weights the 10th
-    weight = p[off[5]:off[6]].reshape(n, s_n)
-    floor = p[off[9]:off[10]][WEIGHT_NAMES.index("min_slack_weight")]
-    w[problem.slack_idx[:, 0]] = np.maximum(0.0, np.max(-g[agent_rows] * np.maximum(weight, floor), axis=1))
-    w[problem.slack_idx[:, 1]] = np.maximum(0.0, np.max(-g[static_rows], axis=1))
-    return w
-
-
 def main(every: int = 3) -> None:
     shape, nlps = record(2)
     nlps = nlps[::every]
     reference = None
     for tag, (name, (extra, slacks)) in enumerate(VARIANTS.items()):
         problem = build(shape, extra, tag)
-        nlp_g = problem.solvers["fatrop"].get_function("nlp_g")
         iters, failed, first = [], 0, []
         for w0, p, lbx, ubx in nlps:
-            res = problem.solve("fatrop", slack_warm_start(problem, nlp_g, w0, p) if slacks else w0, p, lbx, ubx)
+            res = problem.solve("fatrop", problem.least_slacks(w0, p) if slacks else w0, p, lbx, ubx)
             iters.append(res.iterations if res.ok else problem.shape.max_iter)
             failed += not res.ok
             first.append(res.w[problem.acc_idx[0]])
