@@ -325,12 +325,10 @@ def escort_case(fan_rad: float = 0.35, modes: int = 3) -> Case:
     constant-velocity modes fanned over ±``fan_rad``, equally likely (cv-noise's kind of forecast); the truth is the
     middle one. Letting it pass costs a short wait; racing it to get round its front carries the robot along with it
     (session 13's SDD escorts)."""
-    start, velocity = np.array([3.0, 6.8]), np.array([1.1, 0.0])
+    start = np.array([3.0, 6.8])
 
-    def track(angle: float) -> Callable[[float], np.ndarray]:
-        c, s = np.cos(angle), np.sin(angle)
-        v = np.array([c * velocity[0] - s * velocity[1], s * velocity[0] + c * velocity[1]])
-        return lambda t: start + np.asarray(t, float)[..., None] * v
+    def track(angle: float) -> Callable[[float], np.ndarray]:  # 1.1 m/s along +x turned by ``angle``, 50 m long
+        return polyline_track(np.array([start, start + 50.0 * np.array([np.cos(angle), np.sin(angle)])]), 1.1)
 
     fan = [track(a) for a in np.linspace(-fan_rad, fan_rad, modes)]
     return Case("escort", plaza_scene(), _scenario((5.0, 5.0, np.pi / 2), (5.0, 15.0)), [track(0.0)], [fan],
