@@ -1,7 +1,7 @@
-"""The headline crossings with today's default MPC plus ``brake_start=True``: each warm-started step starts from the
-better of the shifted plan and a braking guess, by the objective with least slacks (README, "Session 13": the
-shifted plan holds the solver in the homotopy where the robot races an agent walking its way instead of letting
-it pass). Same placement and seeds as scenarios/sdd_crossings.py."""
+"""The headline crossings with ``brake_start=True`` pinned on top of session 12's default. Session 13 ran it when
+``brake_start`` picked one warm start by merit before a single solve (commit ecbad0d); since session 14 the option
+solves the braking guess as well where the shifted plan's solve ends above its merit, and it is the default, so this
+file now gives the default's episodes (README, "Session 14"). Same placement and seeds as scenarios/sdd_crossings.py."""
 
 from __future__ import annotations
 

@@ -15,11 +15,13 @@ Per step (``act``):
    clears the agent's segment swept over the step, facing the plan, :func:`swept_halfplanes`), and
    the obstacle slots with the boundary points nearest the previous plan;
 3. warm-start from the previous solution shifted by one simulation step (interpolated in
-   time), solve with the primary solver (FATROP), on failure with the fallback one (IPOPT). With
-   ``brake_start`` the warm start is the better of two guesses, the shifted plan and a braking one, by
-   :meth:`MPCProblem.merit` (the objective with the slacks just meeting the rows): a local solver stays in
-   the homotopy class of its warm start, and the shifted plan of a robot racing an agent that walks its
-   way keeps it racing (README, "Session 13");
+   time), solve with the primary solver (FATROP), on failure with the fallback one (IPOPT). A local solver
+   stays in the homotopy class of its warm start, and the shifted plan of a robot racing an agent that walks
+   its way keeps it racing (README, "Session 13"). So with ``brake_start`` (the default since session 14) a
+   braking guess is solved as well when the first solve failed or ended above the braking guess's
+   :meth:`MPCProblem.merit` (its objective with the slacks just meeting the rows), and the lower objective
+   wins. Where the way is clear the shifted plan's objective is far below a standing robot's, so most steps
+   solve once;
 4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
    the agents' discs apart (``infeasible_slack_m``), brake along the previous plan: decelerate
    at the acceleration limit with the previous plan's turn rate. Counted in ``stats``;
@@ -51,7 +53,7 @@ import numpy as np
 from testbed.control.base import ControlObservation, ControllerStats, Forecast
 from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
-from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, get_problem
+from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, SolveResult, get_problem
 from testbed.control.rollout import rollout
 from testbed.control.safety import SafetyFilter
 from testbed.control.slots import PARK_OFFSET_M, AgentSlots, fill_agent_slots, stage_order, take_stage_rows
@@ -132,6 +134,7 @@ class MPCController(PathTracking):
             "detours": 0,
             "safety_overrides": 0,
             "fallback_steps": 0,
+            "brake_solves": 0,
             "brake_starts": 0,
             "used": {"fatrop": 0, "ipopt": 0, "brake": 0},
             "build_s": self._problem.build_s if self._problem else None,
@@ -194,22 +197,13 @@ class MPCController(PathTracking):
         )  # fmt: skip
         self.last_slots = slots
         context = (robot, origin, carrot, heading, slots)
-        w0, p = self._nlp_from(self._guess(robot, observation.time_s, carrot_s), *context)
-        if o.brake_start and not (self._prev is None or self._cold_next):  # module docstring, step 3
-            w0_brake, p_brake = self._nlp_from(self._brake_guess(robot), *context)
-            if prob.merit(w0_brake, p_brake) < prob.merit(w0, p):
-                w0, p = w0_brake, p_brake
-                self._stats["brake_starts"] += 1
-        results = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
-        if not results[-1].ok and o.fallback_solver not in ("none", o.solver):
-            results.append(prob.solve(o.fallback_solver, w0, p, self._lbx, self._ubx))
-        if not results[0].ok:
+        calls, sol = self._solve(robot, self._nlp_from(self._guess(robot, observation.time_s, carrot_s), *context), context)
+        if not calls[0].ok:
             self._stats["failures"] += 1
-            self._stats["rescues"] += results[-1].ok and len(results) > 1
-        elapsed = sum(r.seconds for r in results)
+            self._stats["rescues"] += sol.ok
+        elapsed = sum(r.seconds for r in calls)
         self._stats["solve_times_ms"].append(1e3 * elapsed)
-        self._stats["iterations"].append(sum(max(r.iterations, 0) for r in results))
-        sol = results[-1]
+        self._stats["iterations"].append(sum(max(r.iterations, 0) for r in calls))
 
         if sol.ok:
             w = sol.w.copy()
@@ -230,6 +224,28 @@ class MPCController(PathTracking):
         self._stats["fallbacks"] += 1
         self._stats["used"]["brake"] += 1
         return self._brake(robot, observation.time_s)
+
+    def _solve(self, robot: np.ndarray, nlp: tuple[np.ndarray, np.ndarray],
+               context: tuple) -> tuple[list[SolveResult], SolveResult]:
+        """(every solver call of the step, the one whose plan is used); module docstring, step 3. ``nlp`` is (w0, p) of
+        the shifted (or cold) guess. With ``brake_start``, the braking guess is solved too when the first solve failed or
+        ended above what the braking guess scores as it stands (its merit), and the lower objective is kept."""
+        o, prob = self.options, self.problem
+        w0, p = nlp
+        calls = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
+        sol = calls[0]
+        if o.brake_start and not (self._prev is None or self._cold_next):
+            w0_brake, p_brake = self._nlp_from(self._brake_guess(robot), *context)
+            if not sol.ok or sol.f > prob.merit(w0_brake, p_brake):
+                self._stats["brake_solves"] += 1
+                calls.append(prob.solve(o.solver, w0_brake, p_brake, self._lbx, self._ubx))
+                if calls[-1].ok and not (sol.ok and sol.f <= calls[-1].f):
+                    sol = calls[-1]
+                    self._stats["brake_starts"] += 1
+        if not sol.ok and o.fallback_solver not in ("none", o.solver):
+            calls.append(prob.solve(o.fallback_solver, w0, p, self._lbx, self._ubx))
+            sol = calls[-1]
+        return calls, sol
 
     # ---------------------------------------------------------------- helpers
     def _nlp_from(self, guess: np.ndarray, robot: np.ndarray, origin: np.ndarray, carrot: np.ndarray,

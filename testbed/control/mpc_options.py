@@ -130,12 +130,14 @@ class MPCOptions:
         reroute_distance_m: re-extract the global path from the robot when it is this far from it.
         stuck_s: after standing still this long away from the goal, plan the global path again around the
             standing agents (freezing-robot recovery, ``PathTracking._detour_if_stuck``; inf: never).
-        brake_start: warm-start each step from the better of the shifted previous plan and a braking guess (brake at
-            the limit, then stand), by the objective each would score with its slacks just meeting the rows
-            (``MPCProblem.merit``; one solve, two cheap evaluations). The shifted plan holds the solver in its
-            homotopy class: beside an agent walking the robot's way it races the agent rather than letting it pass,
-            and is carried metres off its route (README, "Session 13"). Off by default: on the non-test videos it
-            halved the detours and cut contacts by a sixth, but not the timeouts, and raised the oracle's freeze time.
+        brake_start: a second warm start where the first does badly. After the solve from the shifted previous plan,
+            if it failed or its objective is above what a braking guess (brake at the limit, then stand) scores as
+            it stands (``MPCProblem.merit``: the objective with the slacks just meeting the rows), the braking guess
+            is solved too and the lower objective is kept. The shifted plan holds the solver in its homotopy class:
+            beside an agent walking the robot's way it races the agent rather than letting it pass, and is carried
+            metres off its route (README, "Session 13"). Session 13 picked one guess by merit before a single
+            solve; it cost the oracle's success on both video sets, which this version does not (README,
+            "Session 14").
         w_track: weight of the squared distance to the carrot, per step.
         w_terminal: extra weight of the squared distance to the last carrot.
         w_heading: weight of the heading misalignment 1 - cos(θ - path direction at the carrot), per step.
@@ -186,7 +188,7 @@ class MPCOptions:
     obstacle_spacing_m: float = 0.2
     reroute_distance_m: float = 2.0
     stuck_s: float = 2.0
-    brake_start: bool = False
+    brake_start: bool = True
     w_track: float = 1.0
     w_terminal: float = 5.0
     w_heading: float = 0.2

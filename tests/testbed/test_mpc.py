@@ -407,17 +407,28 @@ def test_buffered_solve_gives_the_keyword_calls_solution_and_stats():
 
 def test_brake_start_lets_a_crossing_pedestrian_pass_instead_of_racing_it():
     """Session 13's SDD escorts, made analytic (``cases.escort_case``): a pedestrian crosses just ahead at the robot's
-    pace under a fan of equally likely modes. Warm-started from its shifted plan, the MPC races it and is carried ~3 m
-    off its route; starting from a braking guess where that scores better lets it pass, keeps further from it and
-    arrives sooner."""
-    default = cases.run_case(cases.escort_case(), MPCController())
+    pace under a fan of equally likely modes. Warm-started from its shifted plan alone, the MPC races it and is carried
+    ~3 m off its route; solving from a braking guess as well, where the shifted plan's solve ends above it, lets it
+    pass, keeps further from it and arrives sooner."""
+    default = cases.run_case(cases.escort_case(), MPCController(brake_start=False))
     braking_too = cases.run_case(cases.escort_case(), MPCController(brake_start=True))
     assert default.reached_goal() and braking_too.reached_goal()
     assert default.robot[:, 0].max() > 7.0  # escorted: > 2 m to the pedestrian's side of x = 5
     assert braking_too.robot[:, 0].max() < 5.5
     assert braking_too.times[-1] < default.times[-1] - 1.5
     assert np.nanmin(braking_too.surface_distance()) > np.nanmin(default.surface_distance()) + 0.3
-    assert braking_too.stats["brake_starts"] > 0 and default.stats["brake_starts"] == 0
+    assert braking_too.stats["brake_starts"] > 0 and default.stats["brake_solves"] == default.stats["brake_starts"] == 0
+    assert braking_too.stats["brake_solves"] < len(braking_too.times) / 2  # a second solve only where the first did badly
+
+
+def test_brake_start_solves_once_and_drives_the_same_robot_where_no_agent_is_near():
+    """The second solve is gated by the braking guess's merit: around a building with no agent, a moving plan's
+    objective is always far below a standing robot's, so ``brake_start`` never solves twice and the robot's path is
+    the one of the shifted warm start alone, state for state."""
+    alone = cases.run_case(cases.obstacle_case(), MPCController(brake_start=False))
+    gated = cases.run_case(cases.obstacle_case(), MPCController(brake_start=True))
+    assert gated.reached_goal() and gated.stats["brake_solves"] == 0 == gated.stats["brake_starts"]
+    np.testing.assert_array_equal(gated.robot, alone.robot)
 
 
 def test_brake_guess_brakes_at_the_limit_and_stands():
