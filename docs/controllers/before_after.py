@@ -1,5 +1,5 @@
 """Before / after a controller change on the same episodes: per forecaster, the paired rates, the exact
-McNemar test on at-fault and on success (the same functions as the run report), mean freeze time, mean detour
+McNemar test on at-fault, on success and on any contact (collision) (the same functions as the run report), mean freeze time, mean detour
 (metres that gained nothing towards the goal) and the controller's median p95 time per step.
 
 Usage: python docs/controllers/before_after.py BEFORE_RUN AFTER_RUN [FORECASTER ...]
@@ -27,8 +27,9 @@ def by_forecaster(run: str) -> dict[str, dict[str, object]]:
 before, after = by_forecaster(sys.argv[1]), by_forecaster(sys.argv[2])
 names = sys.argv[3:] or sorted(set(before) & set(after))
 print("| forecaster | episodes | success | at-fault | avoidable at-fault | timeout | collision | freeze s | "
-      "detour m | controller p95 ms | Δ at-fault [95% CI] (worse/better, p) | Δ success (worse/better, p) |")
-print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+      "detour m | controller p95 ms | Δ at-fault [95% CI] (worse/better, p) | Δ success (worse/better, p) | "
+      "Δ collision (worse/better, p) |")
+print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
 for name in names:
     keys = sorted(set(before.get(name, {})) & set(after.get(name, {})))
     if not keys:
@@ -44,4 +45,6 @@ for name in names:
     ps, bs, cs = mcnemar_exact(col["success"][0], col["success"][1])
     cells.append(f"{d:+.3f} [{lo:+.3f}, {hi:+.3f}] ({b}/{c}, p {p:.2g})")
     cells.append(f"{col['success'][1].mean() - col['success'][0].mean():+.3f} ({bs}/{cs}, p {ps:.2g})")
+    pc, bc, cc = mcnemar_exact(col["collision"][1], col["collision"][0])
+    cells.append(f"{col['collision'][1].mean() - col['collision'][0].mean():+.3f} ({bc}/{cc}, p {pc:.2g})")
     print(f"| {name} | {len(keys)} | " + " | ".join(cells) + " |")
