@@ -143,7 +143,7 @@ class MPCController(PathTracking):
     @property
     def stats(self) -> dict[str, Any]:
         """Solve times (ms, per step, all solver calls together) and their p50/p95/max, iterations,
-        failures of the primary solver, rescues by the fallback solver, brake fallbacks (with the
+        failures of the first solve, rescues (by the braking guess's solve or the fallback solver), brake fallbacks (with the
         infeasible and over-budget ones among them), the fallback rate, ``used``: how many
         steps' commands came from each solver or from the brake, and with ``brake_start`` the second solves from the
         braking guess (``brake_solves``) and how many of them won (``brake_starts``)."""
@@ -198,7 +198,8 @@ class MPCController(PathTracking):
         )  # fmt: skip
         self.last_slots = slots
         context = (robot, origin, carrot, heading, slots)
-        calls, sol = self._solve(robot, self._nlp_from(self._guess(robot, observation.time_s, carrot_s), *context), context)
+        shifted = self._nlp_from(self._guess(robot, observation.time_s, carrot_s), *context)
+        calls, sol = self._solve(robot, shifted, context)
         if not calls[0].ok:
             self._stats["failures"] += 1
             self._stats["rescues"] += sol.ok
@@ -228,9 +229,9 @@ class MPCController(PathTracking):
 
     def _solve(self, robot: np.ndarray, nlp: tuple[np.ndarray, np.ndarray],
                context: tuple) -> tuple[list[SolveResult], SolveResult]:
-        """(every solver call of the step, the one whose plan is used); module docstring, step 3. ``nlp`` is (w0, p) of
-        the shifted (or cold) guess. With ``brake_start``, the braking guess is solved too when the first solve failed or
-        ended above what the braking guess scores as it stands (its merit), and the lower objective is kept."""
+        """(every solver call of the step, the one whose plan is used); module docstring, step 3. ``nlp`` is (w0, p)
+        of the shifted (or cold) guess. With ``brake_start``, the braking guess is solved too when the first solve
+        failed or ended above what the braking guess scores as it stands (its merit); the lower objective is kept."""
         o, prob = self.options, self.problem
         w0, p = nlp
         calls = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
