@@ -1,6 +1,6 @@
 """Before / after a controller change on the same episodes: per forecaster, the paired rates, the exact
-McNemar test on at-fault, on success and on any contact (collision) (the same functions as the run report), mean freeze time, mean detour
-(metres that gained nothing towards the goal) and the controller's median p95 time per step.
+McNemar test on at-fault, on success and on any contact (the same functions as the run report), mean freeze time,
+mean detour (metres that gained nothing towards the goal) and the controller's median p95 time per step.
 
 Usage: python docs/controllers/before_after.py BEFORE_RUN AFTER_RUN [FORECASTER ...]
 """

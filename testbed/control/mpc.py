@@ -142,11 +142,11 @@ class MPCController(PathTracking):
 
     @property
     def stats(self) -> dict[str, Any]:
-        """Solve times (ms, per step, all solver calls together) and their p50/p95/max, iterations,
-        failures of the first solve, rescues (by the braking guess's solve or the fallback solver), brake fallbacks (with the
-        infeasible and over-budget ones among them), the fallback rate, ``used``: how many
-        steps' commands came from each solver or from the brake, and with ``brake_start`` the second solves from the
-        braking guess (``brake_solves``) and how many of them won (``brake_starts``)."""
+        """Solve times (ms, per step, all solver calls together) and their p50/p95/max, iterations, failures of the
+        first solve, rescues (by the braking guess's solve or the fallback solver), brake fallbacks (with the infeasible
+        and over-budget ones among them), the fallback rate, ``used``: how many steps' commands came from each solver
+        or from the brake, and with ``brake_start`` the second solves from the braking guess (``brake_solves``) and how
+        many of them won (``brake_starts``)."""
         s = dict(self._stats)
         s["solve_times_ms"] = list(s["solve_times_ms"])
         s["used"] = dict(s["used"])
