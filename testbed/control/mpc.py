@@ -199,7 +199,7 @@ class MPCController(PathTracking):
         self.last_slots = slots
         context = (robot, origin, carrot, heading, slots)
         shifted = self._nlp_from(self._guess(robot, observation.time_s, carrot_s), *context)
-        calls, sol = self._solve(robot, shifted, context)
+        calls, sol = self._solve(shifted, context)
         if not calls[0].ok:
             self._stats["failures"] += 1
             self._stats["rescues"] += sol.ok
@@ -227,17 +227,17 @@ class MPCController(PathTracking):
         self._stats["used"]["brake"] += 1
         return self._brake(robot, observation.time_s)
 
-    def _solve(self, robot: np.ndarray, nlp: tuple[np.ndarray, np.ndarray],
-               context: tuple) -> tuple[list[SolveResult], SolveResult]:
+    def _solve(self, nlp: tuple[np.ndarray, np.ndarray], context: tuple) -> tuple[list[SolveResult], SolveResult]:
         """(every solver call of the step, the one whose plan is used); module docstring, step 3. ``nlp`` is (w0, p)
-        of the shifted (or cold) guess. With ``brake_start``, the braking guess is solved too when the first solve
-        failed or ended above what the braking guess scores as it stands (its merit); the lower objective is kept."""
+        of the shifted (or cold) guess, ``context`` the step's (robot, origin, carrot, heading, slots). With
+        ``brake_start``, the braking guess is solved too when the first solve failed or ended above what the braking
+        guess scores as it stands (its merit); the lower objective is kept."""
         o, prob = self.options, self.problem
         w0, p = nlp
         calls = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
         sol = calls[0]
         if o.brake_start and not (self._prev is None or self._cold_next):
-            w0_brake, p_brake = self._nlp_from(self._brake_guess(robot), *context)
+            w0_brake, p_brake = self._nlp_from(self._brake_guess(context[0]), *context)
             if not sol.ok or sol.f > prob.merit(w0_brake, p_brake):
                 self._stats["brake_solves"] += 1
                 calls.append(prob.solve(o.solver, w0_brake, p_brake, self._lbx, self._ubx))
