@@ -1,5 +1,5 @@
 """Is it the slots or the crowd? FATROP iterations and solve times of MPCs of different sizes in the same crowd
-(README, "Solve times", session 10). Pooled over the bench's 5 crowd seeds × 30 closed-loop solves each.
+(docs/history/solve_times.md, session 10). Pooled over the bench's 5 crowd seeds × 30 closed-loop solves each.
 
     python docs/bench/crowd_vs_slots.py                      # the session-10 rows, one JSON line each
     python docs/bench/crowd_vs_slots.py '[[20, 10, {"stage_rows": 0}]]'   # [crowd walkers, MPC agents, MPCOptions overrides]

@@ -1,4 +1,4 @@
-"""Does FATROP use a dual warm start? (README, "Solve times", session 10.) Each solve is given the previous
+"""Does FATROP use a dual warm start? (docs/history/solve_times.md, session 10.) Each solve is given the previous
 solve's multipliers (``lam_g0``, ``lam_x0``) beside the shifted primal guess, and the FATROP iterations are
 compared with the primal-only warm start on the bench's 5 crowd seeds × 30 solves.
 

@@ -1,4 +1,4 @@
-"""FATROP settings tried on the 20 × 3 bench crowd in session 7 (README, "Solve times"): a row per slot,
+"""FATROP settings tried on the 20 × 3 bench crowd in session 7 (docs/history/solve_times.md): a row per slot,
 30 rows per stage, tol 1e-3, the acceptable-point stop and mu_init 0.1; one JSON line per setting.
 Iteration counts do not depend on machine load; the times do (compare within one run).
 

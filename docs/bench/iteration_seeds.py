@@ -1,4 +1,4 @@
-"""FATROP iterations per solve over 5 crowd seeds (README, "Solve times", session 8): the 10 x 3 default, 20 x 3
+"""FATROP iterations per solve over 5 crowd seeds (docs/history/solve_times.md, session 8): the 10 x 3 default, 20 x 3
 through 12 rows per stage, and that with a larger slack floor or a 10x / 3.3x lower slack weight. Iteration
 counts do not depend on the machine's load; the p95 column does (read it only on a quiet machine).
 

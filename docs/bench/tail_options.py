@@ -1,6 +1,6 @@
 """Does any FATROP option, or a warm start that meets every row, shorten the default MPC's iteration tail? The
 closed-loop NLPs of ``iteration_tail.py`` (28 crossings on non-test videos; every ``EVERY``-th solve), solved by one
-build per variant; iterations only (the timing is ~0.32 ms per iteration compiled, README "Solve times", session 12).
+build per variant; iterations only (the timing is ~0.32 ms per iteration compiled, docs/history/solve_times.md, session 12).
 
     OMP_NUM_THREADS=1 LOOPCAST_SDD=/path/to/sdd python docs/bench/tail_options.py [EVERY]
 

@@ -1,6 +1,6 @@
 """The headline crossings with the MPC of before session 10: 10 agents × 3 modes, a disc row per slot
 (``max_agents=10, stage_rows=0``), the baseline of session 10's switch to 20 × 3 through 12 rows per stage
-(README, "Solve times", session 10). Same placement and seeds as scenarios/sdd_crossings.py."""
+(docs/history/solve_times.md, session 10). Same placement and seeds as scenarios/sdd_crossings.py."""
 
 from __future__ import annotations
 

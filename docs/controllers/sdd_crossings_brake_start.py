@@ -1,7 +1,7 @@
 """The headline crossings with ``brake_start=True`` pinned on top of session 12's default. Session 13 ran it when
 ``brake_start`` picked one warm start by merit before a single solve (commit ecbad0d); since session 14 the option
 solves the braking guess as well where the shifted plan's solve ends above its merit, and it is the default, so this
-file now gives the default's episodes (README, "Session 14"). Same placement and seeds as scenarios/sdd_crossings.py."""
+file now gives the default's episodes (docs/history/issue13.md, "Session 14"). Same placement and seeds as scenarios/sdd_crossings.py."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The headline crossings with 20 agents × 3 modes in the MPC through 12 half-plane rows per stage
 (``max_agents=20, stage_rows=12, agent_constraint='halfplane'``): the convex agent rows of session 9
-(docs/controllers/halfplane.md, README "Solve times"). Same placement and seeds as scenarios/sdd_crossings.py."""
+(docs/controllers/halfplane.md, docs/history/solve_times.md). Same placement and seeds as scenarios/sdd_crossings.py."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The headline crossings with today's default MPC and its NLP compiled to C (``jit=True``): the check that the
-compiled solver changes no episode (README, "Solve times", session 11). Same placement and seeds as
+compiled solver changes no episode (docs/history/solve_times.md, session 11). Same placement and seeds as
 scenarios/sdd_crossings.py."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The headline crossings with the MPC of sessions 12-13: today's default with ``brake_start=False``, the shifted plan
-as the only warm start (README, "Session 14"). Same placement and seeds as scenarios/sdd_crossings.py."""
+as the only warm start (docs/history/issue13.md, "Session 14"). Same placement and seeds as scenarios/sdd_crossings.py."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The headline crossings with the default MPC of session 10: 20 × 3 through 12 rows, the safety filter treating a
 newly seen agent's velocity as unknown in its first step only (``safety_unknown_for_s=0.1``; 0.4 s, the forecast
-period, is the default since session 11). The "before" of session 11's change (README). Same placement and seeds
+period, is the default since session 11). The "before" of session 11's change (docs/history/issue13.md). Same placement and seeds
 as scenarios/sdd_crossings.py."""
 
 from __future__ import annotations

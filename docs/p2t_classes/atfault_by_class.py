@@ -1,4 +1,4 @@
-"""Which agent classes make up the at-fault gap between two forecasters on the same crossings (README, session 10).
+"""Which agent classes make up the at-fault gap between two forecasters on the same crossings (docs/history/issue13.md, session 10).
 
 For each pair of episodes (same scenario, both forecasters), the classes of the partners in at-fault contacts of
 each: an episode counts for a class where the first forecaster's robot is at fault with an agent of that class and

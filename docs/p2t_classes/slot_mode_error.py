@@ -1,4 +1,4 @@
-"""How far the truth is from the nearest of the modes the MPC plans against (README, session 10).
+"""How far the truth is from the nearest of the modes the MPC plans against (docs/history/issue13.md, session 10).
 
 A run record keeps, per issued forecast row, the 3 most probable modes: what the default MPC's slots hold
 (``max_modes`` 3, ``mode_selection='probable'``). For each row and lead time this takes the distance from the

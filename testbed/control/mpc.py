@@ -17,7 +17,7 @@ Per step (``act``):
 3. warm-start from the previous solution shifted by one simulation step (interpolated in
    time), solve with the primary solver (FATROP), on failure with the fallback one (IPOPT). A local solver
    stays in the homotopy class of its warm start, and the shifted plan of a robot racing an agent that walks
-   its way keeps it racing (README, "Session 13"). So with ``brake_start`` (the default since session 14) a
+   its way keeps it racing (docs/history/issue13.md, "Session 13"). So with ``brake_start`` (the default since session 14) a
    braking guess is solved as well when the first solve failed or ended above the braking guess's
    :meth:`MPCProblem.merit` (its objective with the slacks just meeting the rows), and the lower objective
    wins. Where the way is clear the shifted plan's objective is far below a standing robot's, so most steps
@@ -35,7 +35,7 @@ p95 8.2 ms (8.7 iterations) against IPOPT's 37 / 54 ms (15.8 iterations); FATROP
 faster in every configuration, so it is the default and IPOPT (general sparse KKT with MUMPS,
 slower but robust) is the fallback solver. The default is 20 agents × 3 modes through 12 disc rows per
 stage (session 10): faster than the earlier 10 × 3 with a row per slot in every bench crowd; a dense crowd
-costs iterations, not the slots (README, "Solve times", session 10). Half-plane rows are faster still, but
+costs iterations, not the slots (docs/history/solve_times.md, session 10). Half-plane rows are faster still, but
 were not adopted (session 9). ``jit=True`` compiles the NLP's functions to C (cached on disk per shape):
 the same solutions in ~0.6-0.7× the solve time (session 11); on by default since session 12.
 

@@ -96,7 +96,7 @@ class MPCOptions:
             (the default before session 10). n > 0 (default 12): n rows, filled at each stage with the n slots
             nearest the warm-start plan there (``slots.nearest_per_stage``), so the solver's size follows n,
             not the slots. 20 × 3 through 12 rows is faster than the old 10 × 3 with a row per slot in every
-            bench crowd and matched it in the loop (README, "Solve times", session 10).
+            bench crowd and matched it in the loop (docs/history/solve_times.md, session 10).
         agent_constraint: ``disc`` (default: ``‖p − a‖ ≥ d``, non-convex) or ``halfplane``: each row is a
             half-plane ``n · (p − a) ≥ d`` that clears the agent's segment swept over the step, facing the
             warm-start plan (``mpc.swept_halfplanes``): linear, inside the disc's complement, re-linearised every
@@ -116,7 +116,7 @@ class MPCOptions:
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
             under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
             one-off compile of ~25-35 s per shape and machine (``mpc_problem``). On by default (the default 20 × 3's
-            p95 solve 11-12 ms against 17-19 ms uncompiled on a slow day, README); ``LOOPCAST_MPC_JIT=0`` turns the default off (:func:`jit_default`), and
+            p95 solve 11-12 ms against 17-19 ms uncompiled on a slow day, docs/history/solve_times.md); ``LOOPCAST_MPC_JIT=0`` turns the default off (:func:`jit_default`), and
             without a C compiler the MPC warns and runs uncompiled.
         time_budget_s: wall-clock budget of one step's solves; a solve over it counts as late and the
             brake fallback acts (the solution still warm-starts the next step). Default ``inf`` (off):
@@ -135,8 +135,8 @@ class MPCOptions:
             it stands (``MPCProblem.merit``: the objective with the slacks just meeting the rows), the braking guess
             is solved too and the lower objective is kept. The shifted plan holds the solver in its homotopy class:
             beside an agent walking the robot's way it races the agent rather than letting it pass, and is carried
-            metres off its route (README, "Session 13"). Session 13 picked one guess by merit before a single
-            solve; it cost the oracle's success on both video sets, which this version does not (README,
+            metres off its route (docs/history/issue13.md, "Session 13"). Session 13 picked one guess by merit before a single
+            solve; it cost the oracle's success on both video sets, which this version does not (docs/history/issue13.md,
             "Session 14").
         w_track: weight of the squared distance to the carrot, per step.
         w_terminal: extra weight of the squared distance to the last carrot.

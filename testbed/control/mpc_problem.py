@@ -36,7 +36,7 @@ compiled to C by CasADi's JIT (gcc ``-O1``) instead of run by CasADi's SX virtua
 solver is saved, binary embedded, under ``$LOOPCAST_CACHE/mpc/`` keyed by a digest of the NLP itself and the
 solver options, so a shape compiles once per machine (~35 s at 20 × 3 through 12 rows) and later processes
 load it in ~0.2 s. The solutions are the same to the last bit (the same operations in the same order); the
-solve takes ~0.6-0.7× the time (README, "Solve times", sessions 11-12). ``MPCOptions.jit`` turns it on by default.
+solve takes ~0.6-0.7× the time (docs/history/solve_times.md, sessions 11-12). ``MPCOptions.jit`` turns it on by default.
 
 :meth:`MPCProblem.solve` calls each solver through a CasADi function buffer over numpy arrays (``_SolverBuffer``),
 which saves the per-call conversion of every vector (~0.5 ms per solve at 20 × 3) and changes no bit.

@@ -54,7 +54,7 @@ class AgentTracker:
       sight" (velocity unknown) for ``unknown_for_s`` after it appears: by default the forecast period
       (0.4 s), so until a forecast can hold it, since one 0.1 s difference of a wobbling SDD box is no
       velocity. Until session 11 it was the first step only (0.1 s); with the oracle on the non-test videos
-      that left 4 avoidable contacts where the robot drove on for one step (README, session 11).
+      that left 4 avoidable contacts where the robot drove on for one step (docs/history/issue13.md, session 11).
     * **Jitter.** The largest second difference |p(k) − 2 p(k−1) + p(k−2)| of the agent's observed
       positions over the last ``window_s``. SDD's hand-drawn boxes wobble: over 2 s this is ~0.2 m
       for the median walker or biker (0.1 s steps), and up to 0.7 m (p90) / 1.4 m (p99) for nexus_5's car boxes, which jump

@@ -188,7 +188,7 @@ def path_ratio(rec: EpisodeRecord) -> float:
 def detour(rec: EpisodeRecord) -> float:
     """Metres driven that did not bring the robot closer to its goal: path length (to the goal, or the whole episode)
     less the distance gained. Unlike ``path_ratio`` it counts the episodes that never arrive, such as a robot carried
-    along beside an agent walking its way (README, "Session 13"); 0 for a straight drive at the goal."""
+    along beside an agent walking its way (docs/history/issue13.md, "Session 13"); 0 for a straight drive at the goal."""
     dist = _distance_to_goal(rec)
     end = goal_step(rec)
     last = end if end is not None else len(dist) - 1
