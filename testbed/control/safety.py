@@ -158,8 +158,7 @@ class SafetyFilter:
             rows = np.flatnonzero(valid)
             seen = rows < len(vel)
             speed[seen] = np.fmax(speed[seen], np.linalg.norm(np.nan_to_num(vel[rows[seen]]), axis=1))
-            grow = np.minimum(self.max_speed_margin_m, speed * forecast.dt_s / 4)
-            r = np.asarray(forecast.radius_m, float)[valid] + grow + jitter[rows]
+            r = np.asarray(forecast.radius_m, float)[valid] + self.sample_margin(speed, forecast.dt_s) + jitter[rows]
             pos.append(future[keep])
             reach.append(np.repeat(r[:, None], prob.shape[1], axis=1)[keep])
             unknown.append(np.zeros(int(keep.sum()), bool))
@@ -175,12 +174,17 @@ class SafetyFilter:
             rows = np.concatenate([known, np.repeat(ghost, n_dir)])
             v = np.concatenate([vel[known], np.tile(self.unknown_speed_mps * GHOST_DIRECTIONS, (len(ghost), 1))])
             pos.append(obs[rows][:, None] + v[:, None] * t[None, :, None])
-            grow = np.minimum(self.max_speed_margin_m, np.linalg.norm(v, axis=1) * forecast.dt_s / 4)
+            grow = self.sample_margin(np.linalg.norm(v, axis=1), forecast.dt_s)
             reach.append(np.asarray(observation.agent_radius_m, float)[rows] + grow + jitter[rows])
             unknown.append(np.repeat([False, True], [len(known), len(ghost) * n_dir]))
         if not pos:
             return np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, bool)
         return np.concatenate(pos), np.concatenate(reach) + robot_radius_m + self.margin_m, np.concatenate(unknown)
+
+    def sample_margin(self, speed_mps: np.ndarray, forecast_dt_s: float) -> np.ndarray:
+        """The reach an agent gets for moving between two forecast samples: speed × dt / 4, at most
+        ``max_speed_margin_m`` (also the contact forensics' test of whether a forecast showed a contact)."""
+        return np.minimum(self.max_speed_margin_m, np.asarray(speed_mps, float) * forecast_dt_s / 4)
 
     @classmethod
     def from_options(cls, options: Any) -> "SafetyFilter":

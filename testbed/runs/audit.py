@@ -24,7 +24,8 @@ from testbed.runs.results import read_records
 @dataclass(frozen=True)
 class ContactAudit:
     """One at-fault contact. Attributes: episode (scenario name), agent_class, time_s, robot_speed_mps,
-    avoidable, first_seen_s, distance_at_first_sight_m, partner_speed_mps, last_avoidable_s, excursion_m."""
+    avoidable, first_seen_s, distance_at_first_sight_m, partner_speed_mps, last_avoidable_s, excursion_m, and
+    foreseen_s (the issue time of the first forecast that showed an avoidable contact in time; NaN: none did)."""
 
     episode: str
     agent_class: str
@@ -36,6 +37,7 @@ class ContactAudit:
     partner_speed_mps: float
     last_avoidable_s: float
     excursion_m: float
+    foreseen_s: float = math.nan
 
 
 def sub_sample_excursion(xy: np.ndarray, k: int, every: int) -> float:
@@ -63,17 +65,18 @@ def audit_record(rec: EpisodeRecord) -> list[ContactAudit]:
         exc = sub_sample_excursion(arrays["agent_xy"][:, ids.index(c.agent_id)], k, every) if c.agent_id in ids else math.nan
         out.append(ContactAudit(rec.meta.get("scenario", {}).get("name", rec.key), c.agent_class, c.time_s,
                                 c.robot_speed_mps, f.avoidable, f.first_seen_s, f.distance_at_first_sight_m,
-                                f.partner_speed_mps, f.last_avoidable_s, exc))
+                                f.partner_speed_mps, f.last_avoidable_s, exc, f.foreseen_s))
     return out
 
 
 def audit_run(run_dir: str | Path, forecaster: str) -> dict:
     """Every at-fault contact of ``forecaster``'s ok episodes: ``{"episodes", "at_fault_episodes",
-    "avoidable_episodes", "contacts": [ContactAudit as dict, ...]}``."""
+    "avoidable_episodes", "foreseen_episodes", "contacts": [ContactAudit as dict, ...]}``."""
     recs = [r for r in read_records(Path(run_dir)) if r.ok and r.meta.get("forecaster") == forecaster]
     if not recs:
         raise ValueError(f"{run_dir}: no finished episode of forecaster {forecaster!r}")
     contacts = [a for r in recs for a in audit_record(r)]
     return {"forecaster": forecaster, "episodes": len(recs), "at_fault_episodes": len({a.episode for a in contacts}),
             "avoidable_episodes": len({a.episode for a in contacts if a.avoidable}),
+            "foreseen_episodes": len({a.episode for a in contacts if np.isfinite(a.foreseen_s)}),
             "contacts": [asdict(a) for a in contacts]}

@@ -189,11 +189,12 @@ class CaseResult:
         return float(d - self.case.scenario.robot.radius_m)
 
 
-def case_episode(case: Case, controller: Controller, record_plans: bool = False, forecaster=None) -> Episode:
+def case_episode(case: Case, controller: Controller, record_plans: bool = False, forecaster=None,
+                 keep_modes: int = 0) -> Episode:
     """The case's episode in the core, not yet stepped: the case's scripted forecast, or ``forecaster``
-    (e.g. the oracle, which then reads the scripted tracks as the log)."""
+    (e.g. the oracle, which then reads the scripted tracks as the log); ``keep_modes`` forecast modes are recorded."""
     sc = case.scenario.with_(duration_s=case.duration_s, goal_tolerance_m=GOAL_TOLERANCE_M)
-    config = EpisodeConfig(recorder=RecorderConfig(radius_m=1e6, keep_modes=0, keep_plans=record_plans))
+    config = EpisodeConfig(recorder=RecorderConfig(radius_m=1e6, keep_modes=keep_modes, keep_plans=record_plans))
     world = World(sc, case.scene, LoggedCrowd(case_tracks(case), "replay", CrowdParams(), case.scene), config.recorder,
                   check_start=False)
     fc = forecaster if forecaster is not None else CaseForecaster(case, lambda: world.time_s)
@@ -204,7 +205,7 @@ def case_record(case: Case, controller: Controller, forecaster=None):
     """Run the case to its end and return its ``EpisodeRecord`` (arrays in memory), as ``testbed run`` records it."""
     from dataclasses import asdict
 
-    episode = case_episode(case, controller, forecaster=forecaster)
+    episode = case_episode(case, controller, forecaster=forecaster, keep_modes=RecorderConfig.keep_modes)
     while not episode.done:
         episode.step()
     return episode.record(case.name, {"scenario": {"robot": asdict(case.scenario.robot)}})

@@ -35,6 +35,20 @@ says where), which can only call more contacts avoidable, never fewer. Other age
 partner by running into someone else would still call the contact avoidable (a lower bound on
 what a controller could have done is what is needed to excuse it). A contact whose partner has
 no recorded track is counted avoidable (it cannot be excused).
+
+5. **Foreseen** (avoidable contacts only): was the controller told at its last chance? The record keeps every
+   issued forecast's 3 most probable modes and the step it became usable. The contact was foreseen if the forecast
+   the controller held at ``last_avoidable_s`` (the newest usable then), issued at or after first sight, holds the
+   partner, and one of its recorded modes, interpolated to the world's steps from the partner's position at issue,
+   comes within contact distance of the robot's *actual* position at the same step, between that last chance and
+   the contact. (An older forecast that showed the danger and was then superseded does not count: the controller
+   acts on the newest.) Contact
+   distance here is the radii plus the safety filter's margins for a forecast sample (``SafetyFilter.margin_m`` and
+   ``SafetyFilter.sample_margin``), so a mode the filter would have counted as touching counts. Foreseen and
+   avoidable: the controller held the information and a way out existed, a *controller* failure. Avoidable and not
+   foreseen: the forecast did not show it in time (a wrong forecast, an agent forecast too late, a box that jumps
+   between two samples), a *forecast* failure. For forecasters with more than 3 modes the unrecorded modes are not
+   checked, so "foreseen" is a lower bound there.
 """
 
 from __future__ import annotations
@@ -43,10 +57,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from forecaster.constants import FORECAST_DT_S, HORIZON_STEPS
 from testbed.runs.record import EpisodeRecord, load_arrays
 from testbed.scenario.spec import RobotLimits
 from testbed.control.rollout import at_fault_onsets, rollout
-from testbed.control.safety import evasive_manoeuvres
+from testbed.control.safety import SafetyFilter, evasive_manoeuvres
 from testbed.world.contacts import Contact
 
 POST_CONTACT_S = 2.0  # a manoeuvre must stay clear until this long after the recorded contact
@@ -68,6 +83,8 @@ class ContactForensics:
         known_until_s: the last time the partner's position is recorded in the check window.
         last_avoidable_s: the latest step along the robot's actual path from which a manoeuvre still
             avoids it (how late the controller left it; NaN when unavoidable).
+        foreseen_s: issue time of the first forecast that showed the contact in time (rule 5); NaN when none did
+            or the contact was unavoidable.
     """
 
     contact: Contact
@@ -79,6 +96,12 @@ class ContactForensics:
     partner_speed_mps: float
     known_until_s: float
     last_avoidable_s: float = float("nan")
+    foreseen_s: float = float("nan")
+
+    @property
+    def foreseen(self) -> bool:
+        """Avoidable, and shown by a forecast the controller held in time (a controller failure)."""
+        return bool(np.isfinite(self.foreseen_s))
 
 
 def _limits(rec: EpisodeRecord) -> RobotLimits:
@@ -126,12 +149,45 @@ def _classify(rec: EpisodeRecord, c: Contact, arr: dict[str, np.ndarray], limits
     k1 = max(k0, kc - int(round(1.0 / rec.dt_s)))
     speed = float(np.linalg.norm(np.diff(xy[k1 : kc + 1], axis=0), axis=1).mean() / rec.dt_s) if kc > k1 else float("nan")
     verdict = _first_clear(robot[k0], k_end - k0, partner, reach, limits, rec.dt_s)
-    last = float("nan")
+    last = foreseen = float("nan")
     if verdict:
         k = next(k for k in range(kc, k0 - 1, -1) if _first_clear(robot[k], k_end - k, xy[k : k_end + 1], reach, limits, rec.dt_s))
         last = float(times[k])
+        foreseen = _foreseen_s(arr, c.agent_id, xy, robot, k0, k, kc, reach, rec.dt_s)
     return ContactForensics(c, bool(verdict), verdict, float(times[k0]), float(np.linalg.norm(xy[k0] - robot[k0, :2])),
-                            float(robot[k0, 3]), speed, float(times[k_end]), last)
+                            float(robot[k0, 3]), speed, float(times[k_end]), last, foreseen)
+
+
+def _foreseen_s(arr: dict[str, np.ndarray], agent_id: int, xy: np.ndarray, robot: np.ndarray, k0: int, k_last: int,
+                kc: int, reach: float, dt_s: float) -> float:
+    """Rule 5: the issue time of the forecast the controller held at its last chance ``k_last`` (the newest usable
+    then), if that forecast holds the partner and one of its recorded modes comes within contact distance of the
+    robot's actual path from ``k_last`` to the contact step ``kc``; NaN otherwise."""
+    if "fc_step" not in arr or "fc_traj" not in arr or len(arr["fc_step"]) == 0:
+        return float("nan")
+    usable = np.flatnonzero(arr["fc_available_step"].astype(int) <= k_last)
+    if usable.size == 0:
+        return float("nan")
+    f = int(usable[arr["fc_available_step"][usable] == arr["fc_available_step"][usable].max()][-1])
+    ks = int(arr["fc_step"][f])
+    first_row = int(np.sum(arr["fc_rows"][:f]))
+    rows = first_row + np.flatnonzero(arr["fc_ids"][first_row : first_row + int(arr["fc_rows"][f])] == agent_id)
+    if ks < k0 or rows.size == 0 or not np.isfinite(xy[ks]).all():
+        return float("nan")
+    modes = arr["fc_traj"][rows[0]].astype(float)
+    modes = modes[np.isfinite(modes).all(axis=(1, 2))]  # [k, 12, 2], the recorded (most probable) modes
+    per = int(round(FORECAST_DT_S / dt_s))  # world steps per forecast step
+    k = np.arange(k_last, min(kc, ks + HORIZON_STEPS * per) + 1)
+    if len(modes) == 0 or k.size == 0:
+        return float("nan")
+    path = np.concatenate([np.repeat(xy[ks][None, None], len(modes), axis=0), modes], axis=1)  # [k, 13, 2]
+    u = (k - ks) / per
+    i = np.minimum(np.floor(u).astype(int), HORIZON_STEPS - 1)
+    w = (u - i)[None, :, None]
+    at = path[:, i] * (1 - w) + path[:, i + 1] * w  # [k, steps, 2]
+    speed = np.linalg.norm(np.diff(path, axis=1), axis=-1).max() / FORECAST_DT_S
+    margin = reach + SafetyFilter.margin_m + float(SafetyFilter().sample_margin(speed, FORECAST_DT_S))
+    return float(ks * dt_s) if (np.linalg.norm(at - robot[k, :2][None], axis=-1) <= margin).any() else float("nan")
 
 
 def classify_contacts(rec: EpisodeRecord) -> list[ContactForensics]:

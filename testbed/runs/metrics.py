@@ -8,6 +8,7 @@ uses ``rate`` to choose McNemar (0/1 outcomes) or a paired bootstrap of the mean
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import Callable
 
@@ -346,25 +347,55 @@ def encounter_count(rec: EpisodeRecord) -> float:
 
 
 # ---------------------------------------------------------------- contact forensics (issue 13)
-def _avoidable_count(rec: EpisodeRecord) -> float:
+_VERDICTS: dict[int, list] = {}  # id(record) -> its forensics, dropped when the record is collected
+
+
+def _verdicts(rec: EpisodeRecord) -> list | None:
+    """The record's contact forensics (computed once for the metrics below), or None without sidecar arrays."""
     from testbed.runs.forensics import classify_contacts
 
     if not any(c.kind == "agent" and c.at_fault for c in rec.contacts):
-        return 0.0
-    try:
-        return float(sum(f.avoidable for f in classify_contacts(rec)))
-    except FileNotFoundError:  # a record written before agents were recorded
-        return float("nan")
+        return []
+    key = id(rec)
+    if key not in _VERDICTS:
+        try:
+            _VERDICTS[key] = classify_contacts(rec)
+        except FileNotFoundError:  # a record written before agents were recorded
+            return None
+        weakref.finalize(rec, _VERDICTS.pop, key, None)
+    return _VERDICTS[key]
+
+
+def _count(rec: EpisodeRecord, keep: Callable) -> float:
+    verdicts = _verdicts(rec)
+    return float("nan") if verdicts is None else float(sum(bool(keep(f)) for f in verdicts))
+
+
+def _any(n: float) -> float:
+    return float(n > 0) if np.isfinite(n) else n
 
 
 @metric("avoidable_at_fault_collisions", "avoidable at-fault contacts", "{:.2f}", higher_is_better=False)
 def avoidable_at_fault_collisions(rec: EpisodeRecord) -> float:
     """At-fault agent contacts that an evasive manoeuvre from first sight would have avoided (testbed.runs.forensics)."""
-    return _avoidable_count(rec)
+    return _count(rec, lambda f: f.avoidable)
 
 
 @metric("avoidable_at_fault", "avoidable at-fault", rate=True, table=True, ci=True, higher_is_better=False)
 def avoidable_at_fault(rec: EpisodeRecord) -> float:
     """1 if any at-fault contact was avoidable by a robot within its limits (passive safety; testbed.runs.forensics)."""
-    n = _avoidable_count(rec)
-    return float(n > 0) if np.isfinite(n) else n
+    return _any(_count(rec, lambda f: f.avoidable))
+
+
+@metric("foreseen_at_fault", "foreseen avoidable at-fault", rate=True, table=True, higher_is_better=False)
+def foreseen_at_fault(rec: EpisodeRecord) -> float:
+    """1 if an avoidable at-fault contact was shown by a forecast the controller held in time: the controller's
+    failure (forensics rule 5). ``avoidable_at_fault`` minus this is what the forecast did not show in time."""
+    return _any(_count(rec, lambda f: f.foreseen))
+
+
+@metric("unforeseen_at_fault", "unforeseen avoidable at-fault", rate=True, higher_is_better=False)
+def unforeseen_at_fault(rec: EpisodeRecord) -> float:
+    """1 if an avoidable at-fault contact was not shown in time by the forecast's recorded modes: the forecast's
+    failure (forensics rule 5)."""
+    return _any(_count(rec, lambda f: f.avoidable and not f.foreseen))

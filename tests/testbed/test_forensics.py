@@ -1,5 +1,8 @@
 """Contact forensics on analytic cases: a provably unavoidable and a provably avoidable at-fault contact,
-the classifier's agreement, the metrics, and the vectorised roll-out against the world's robot model."""
+the classifier's agreement, whether the forecast showed an avoidable one in time (foreseen), the metrics, and the
+vectorised roll-out against the world's robot model."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -33,6 +36,28 @@ def test_visible_head_on_pedestrian_is_avoidable_by_braking():
     assert f.contact.at_fault and f.avoidable and f.manoeuvre.startswith("brake")
     assert f.first_seen_s == 0.0 and f.distance_at_first_sight_m == pytest.approx(10.0, abs=0.01)
     assert METRICS["avoidable_at_fault"](rec) == 1.0 and METRICS["avoidable_at_fault_collisions"](rec) == 1.0
+
+
+def test_a_head_on_walker_a_constant_velocity_forecast_showed_is_foreseen():
+    rec = case_record(visible_head_on_case(), _blind())  # forecasts: constant velocity from the truth, exact here
+    (f,) = classify_contacts(rec)
+    assert f.avoidable and f.foreseen and f.first_seen_s <= f.foreseen_s <= f.last_avoidable_s
+    assert METRICS["foreseen_at_fault"](rec) == 1.0 and METRICS["unforeseen_at_fault"](rec) == 0.0
+
+
+def test_the_same_walker_forecast_to_stand_still_is_avoidable_but_unforeseen():
+    # a still forecast puts the walker where it stood; the robot meets it metres before that point
+    rec = case_record(replace(visible_head_on_case(), prediction="static"), _blind())
+    (f,) = classify_contacts(rec)
+    assert f.avoidable and not f.foreseen and np.isnan(f.foreseen_s)
+    assert METRICS["foreseen_at_fault"](rec) == 0.0 and METRICS["unforeseen_at_fault"](rec) == 1.0
+
+
+def test_an_unavoidable_contact_is_neither_foreseen_nor_unforeseen():
+    rec = case_record(spawn_on_robot_case(), _blind())
+    (f,) = classify_contacts(rec)
+    assert not f.avoidable and not f.foreseen
+    assert METRICS["foreseen_at_fault"](rec) == 0.0 and METRICS["unforeseen_at_fault"](rec) == 0.0
 
 
 def test_a_robot_that_stops_has_no_at_fault_contact_to_classify():
