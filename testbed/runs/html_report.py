@@ -129,13 +129,14 @@ def episode_rows(records: list[EpisodeRecord]) -> list[dict]:
     for r in sorted(records, key=media.severity):
         d = media.metric_value("min_distance_m", r)
         av = media.metric_value("avoidable_at_fault", r)
+        seen = media.metric_value("foreseen_at_fault", r)
         fault = media.metric_value("at_fault", r)
         rows.append({"key": r.key, "situation": media.situation(r), "scene": r.meta.get("scene_id", "?"),
                      "forecaster": r.meta.get("forecaster", "?"), "controller": r.meta.get("controller", "?"),
                      "seed": r.meta.get("seed"), "outcome": media.outcome(r), "reason": r.reason,
                      "min_distance": _fmt(d, "{:.2f}"), "min_distance_sort": _num(d),
                      "at_fault": "–" if fault is None else ("yes" if fault else "no"),
-                     "avoidable": "–" if av is None else ("yes" if av else "no"),
+                     "avoidable": "–" if av is None else ("no" if not av else ("yes, foreseen" if seen else "yes")),
                      "contacts": len(r.contacts), "thumb": None, "video": None})
     return rows
 
