@@ -25,7 +25,8 @@ from testbed.runs.results import read_records
 class ContactAudit:
     """One at-fault contact. Attributes: episode (scenario name), agent_class, time_s, robot_speed_mps,
     avoidable, first_seen_s, distance_at_first_sight_m, partner_speed_mps, last_avoidable_s, excursion_m, and
-    foreseen_s (the issue time of the first forecast that showed an avoidable contact in time; NaN: none did)."""
+    foreseen_s (forensics rule 5: the issue time of the forecast held at the last chance, where it showed an
+    avoidable contact; NaN otherwise)."""
 
     episode: str
     agent_class: str

@@ -83,8 +83,8 @@ class ContactForensics:
         known_until_s: the last time the partner's position is recorded in the check window.
         last_avoidable_s: the latest step along the robot's actual path from which a manoeuvre still
             avoids it (how late the controller left it; NaN when unavoidable).
-        foreseen_s: issue time of the first forecast that showed the contact in time (rule 5); NaN when none did
-            or the contact was unavoidable.
+        foreseen_s: issue time of the forecast held at the last chance, where it showed the contact (rule 5); NaN
+            when it did not or the contact was unavoidable.
     """
 
     contact: Contact
