@@ -44,12 +44,17 @@ def main() -> None:
     parser.add_argument("run_dir")
     parser.add_argument("--forecaster", required=True)
     parser.add_argument("--out", default=None)
+    parser.add_argument("--slice", default=None, help="START:STOP of the crossings sorted by key (to split a run)")
     args = parser.parse_args()
     data = str(resolve_data_root(None))
     recs = [r for r in read_records(Path(args.run_dir)) if r.ok and r.meta.get("forecaster") == args.forecaster
             and any(c.kind == "agent" and c.at_fault for c in r.contacts)]
+    recs = sorted(recs, key=lambda r: r.key)
+    if args.slice:
+        start, stop = (int(x) if x else None for x in args.slice.split(":"))
+        recs = recs[start:stop]
     lines = []
-    for rec in sorted(recs, key=lambda r: r.key):
+    for rec in recs:
         again = rerun_all_modes(rec, data)
         same = [c.to_dict() for c in again.contacts] == [c.to_dict() for c in rec.contacts]
         top3, every = classify_contacts(rec), classify_contacts(again) if same else []
