@@ -260,25 +260,18 @@ def record_frames(rec, scene: Scene, arrays: dict[str, np.ndarray], config: Rend
     """Frames of a recorded episode (no re-simulation): agents, robot path, goal, the MPC's plan (when the
     record kept plans), contacts in progress, and at each step the forecast the controller could use then
     (the recorded modes). ``steps``: only these state indices (default 1..T, one frame per step)."""
+    from testbed.runs.record import held_forecast
+
     robot = rec.robot_array()
     xy, radii, classes = arrays["agent_xy"], arrays["agent_radius_m"], arrays["agent_classes"]
     renderer = FrameRenderer(scene, config, tuple(sorted({str(c) for c in classes})))
-    starts = np.concatenate([[0], np.cumsum(arrays["fc_rows"])]).astype(int)
     col = {int(i): j for j, i in enumerate(arrays["agent_ids"])}
-    fc_col = np.array([col.get(int(i), len(col)) for i in arrays["fc_ids"]], int)  # len(col): the NaN column
-    xy_nan = np.concatenate([xy, np.full((len(xy), 1, 2), np.nan, xy.dtype)], 1)
     plans = arrays.get("plans")
     mode = rec.meta.get("scenario", {}).get("crowd_mode", "")
     goal, reacting = np.asarray(rec.goal, float), np.zeros(len(radii), bool)
     for t in (range(1, len(robot)) if steps is None else steps):
-        fc = None
-        usable = np.flatnonzero(arrays["fc_available_step"] <= t - 1)
-        if usable.size and arrays["fc_traj"].shape[1] > 0:
-            f = usable[-1]
-            a, b = starts[f], starts[f + 1]
-            cur = xy_nan[int(arrays["fc_step"][f])][fc_col[a:b]]
-            traj = np.concatenate([np.repeat(cur[:, None, None], arrays["fc_traj"].shape[1], 1), arrays["fc_traj"][a:b]], 2)
-            fc = Forecast(traj, arrays["fc_prob"][a:b], np.zeros(b - a), np.ones(b - a, bool))
+        held = held_forecast(arrays, t - 1)
+        fc = held.forecast if held is not None else None
         now = float(rec.times_s[t])
         touching = tuple((*(xy[t][col[c.agent_id]] if c.agent_id in col else robot[t, :2]), bool(c.at_fault))
                          for c in rec.contacts if c.time_s <= now + 1e-9 and (c.end_s is None or now < c.end_s - 1e-9))

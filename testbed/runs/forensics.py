@@ -57,14 +57,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from forecaster.constants import FORECAST_DT_S, HORIZON_STEPS
-from testbed.runs.record import EpisodeRecord, load_arrays
+from forecaster.constants import HORIZON_STEPS
+from testbed.runs.record import EpisodeRecord, held_forecast, load_arrays
 from testbed.scenario.spec import RobotLimits
 from testbed.control.rollout import at_fault_onsets, rollout
 from testbed.control.safety import SafetyFilter, evasive_manoeuvres
 from testbed.world.contacts import Contact
 
 POST_CONTACT_S = 2.0  # a manoeuvre must stay clear until this long after the recorded contact
+_FILTER = SafetyFilter()  # rule 5 counts a mode within the default filter's reach of a forecast sample as touching
 
 __all__ = ["ContactForensics", "POST_CONTACT_S", "classify_contacts"]
 
@@ -153,41 +154,30 @@ def _classify(rec: EpisodeRecord, c: Contact, arr: dict[str, np.ndarray], limits
     if verdict:
         k = next(k for k in range(kc, k0 - 1, -1) if _first_clear(robot[k], k_end - k, xy[k : k_end + 1], reach, limits, rec.dt_s))
         last = float(times[k])
-        foreseen = _foreseen_s(arr, c.agent_id, xy, robot, k0, k, kc, reach, rec.dt_s)
+        foreseen = _foreseen_s(arr, c.agent_id, robot, k0, k, kc, reach, rec.dt_s)
     return ContactForensics(c, bool(verdict), verdict, float(times[k0]), float(np.linalg.norm(xy[k0] - robot[k0, :2])),
                             float(robot[k0, 3]), speed, float(times[k_end]), last, foreseen)
 
 
-def _foreseen_s(arr: dict[str, np.ndarray], agent_id: int, xy: np.ndarray, robot: np.ndarray, k0: int, k_last: int,
-                kc: int, reach: float, dt_s: float) -> float:
+def _foreseen_s(arr: dict[str, np.ndarray], agent_id: int, robot: np.ndarray, k0: int, k_last: int, kc: int,
+                reach: float, dt_s: float) -> float:
     """Rule 5: the issue time of the forecast the controller held at its last chance ``k_last`` (the newest usable
     then), if that forecast holds the partner and one of its recorded modes comes within contact distance of the
     robot's actual path from ``k_last`` to the contact step ``kc``; NaN otherwise."""
-    if "fc_step" not in arr or "fc_traj" not in arr or len(arr["fc_step"]) == 0:
+    held = held_forecast(arr, k_last)
+    if held is None or held.issued_step < k0 or agent_id not in held.ids:
         return float("nan")
-    usable = np.flatnonzero(arr["fc_available_step"].astype(int) <= k_last)
-    if usable.size == 0:
+    fc, row = held.forecast, list(held.ids).index(agent_id)
+    traj = fc.trajectories[row]
+    ok = np.isfinite(traj).all(axis=(1, 2))  # the recorded modes (and a recorded position at issue)
+    steps = np.arange(k_last, min(kc, held.issued_step + int(round(HORIZON_STEPS * fc.dt_s / dt_s))) + 1)
+    if not ok.any() or steps.size == 0:
         return float("nan")
-    f = int(usable[arr["fc_available_step"][usable] == arr["fc_available_step"][usable].max()][-1])
-    ks = int(arr["fc_step"][f])
-    first_row = int(np.sum(arr["fc_rows"][:f]))
-    rows = first_row + np.flatnonzero(arr["fc_ids"][first_row : first_row + int(arr["fc_rows"][f])] == agent_id)
-    if ks < k0 or rows.size == 0 or not np.isfinite(xy[ks]).all():
-        return float("nan")
-    modes = arr["fc_traj"][rows[0]].astype(float)
-    modes = modes[np.isfinite(modes).all(axis=(1, 2))]  # [k, 12, 2], the recorded (most probable) modes
-    per = int(round(FORECAST_DT_S / dt_s))  # world steps per forecast step
-    k = np.arange(k_last, min(kc, ks + HORIZON_STEPS * per) + 1)
-    if len(modes) == 0 or k.size == 0:
-        return float("nan")
-    path = np.concatenate([np.repeat(xy[ks][None, None], len(modes), axis=0), modes], axis=1)  # [k, 13, 2]
-    u = (k - ks) / per
-    i = np.minimum(np.floor(u).astype(int), HORIZON_STEPS - 1)
-    w = (u - i)[None, :, None]
-    at = path[:, i] * (1 - w) + path[:, i + 1] * w  # [k, steps, 2]
-    speed = np.linalg.norm(np.diff(path, axis=1), axis=-1).max() / FORECAST_DT_S
-    margin = reach + SafetyFilter.margin_m + float(SafetyFilter().sample_margin(speed, FORECAST_DT_S))
-    return float(ks * dt_s) if (np.linalg.norm(at - robot[k, :2][None], axis=-1) <= margin).any() else float("nan")
+    at = fc.positions_at((steps - held.issued_step) * dt_s)[row][ok]  # [modes, steps, 2]
+    speed = np.linalg.norm(np.diff(traj[ok], axis=1), axis=-1).max() / fc.dt_s
+    margin = reach + _FILTER.margin_m + float(_FILTER.sample_margin(speed, fc.dt_s))
+    hit = (np.linalg.norm(at - robot[steps, :2][None], axis=-1) <= margin).any()
+    return float(held.issued_step * dt_s) if hit else float("nan")
 
 
 def classify_contacts(rec: EpisodeRecord) -> list[ContactForensics]:

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from forecaster.constants import FORECAST_DT_S
+from testbed.control.base import Forecast
 from testbed.world.contacts import Contact
 
 ARRAYS_DIR = "arrays"
@@ -167,6 +169,47 @@ def load_arrays(rec: EpisodeRecord, run_dir: str | Path | None = None) -> dict[s
         raise FileNotFoundError(f"episode {rec.key!r}: its arrays file {path} is missing")
     st = path.stat()
     return _read_npz(str(path), st.st_mtime_ns, st.st_size)
+
+
+@dataclass(frozen=True)
+class HeldForecast:
+    """The forecast a controller could use at one step, rebuilt from the record's sidecar.
+
+    Attributes:
+        issued_step: the step it was issued at.
+        ids: int [M] the forecast agents' track ids.
+        forecast: the controller's view (``Forecast``, age 0 at issue): step 0 each agent's recorded position at issue
+            (NaN where it is not recorded), then the recorded modes (the most probable; NaN-padded where fewer).
+    """
+
+    issued_step: int
+    ids: np.ndarray
+    forecast: Forecast
+
+
+def held_forecast(arrays: dict[str, np.ndarray], step: int) -> HeldForecast | None:
+    """The newest forecast usable at ``step`` (available by then), or None when none is or no modes were recorded.
+    One reading of the ragged ``fc_*`` arrays for the renderer and the contact forensics."""
+    if "fc_available_step" not in arrays or arrays["fc_traj"].shape[1] == 0:
+        return None
+    usable = np.flatnonzero(arrays["fc_available_step"] <= step)
+    if usable.size == 0:
+        return None
+    f = int(usable[-1])
+    a = int(np.sum(arrays["fc_rows"][:f]))
+    b = a + int(arrays["fc_rows"][f])
+    ids, issued = arrays["fc_ids"][a:b], int(arrays["fc_step"][f])
+    col = {int(i): j for j, i in enumerate(arrays["agent_ids"])}
+    cols = np.array([col.get(int(i), -1) for i in ids], int)
+    known = cols >= 0
+    now = np.full((len(ids), 2), np.nan)
+    radius = np.zeros(len(ids))
+    now[known] = arrays["agent_xy"][issued, cols[known]]
+    radius[known] = arrays["agent_radius_m"][cols[known]]
+    modes = arrays["fc_traj"][a:b].astype(float)
+    traj = np.concatenate([np.repeat(now[:, None, None], modes.shape[1], axis=1), modes], axis=2)
+    return HeldForecast(issued, ids, Forecast(traj, arrays["fc_prob"][a:b], radius, np.ones(len(ids), bool), 0.0,
+                                              FORECAST_DT_S))
 
 
 @lru_cache(maxsize=8)
