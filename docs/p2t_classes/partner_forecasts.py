@@ -1,8 +1,9 @@
 """How good were both forecasters' forecasts of the agents a robot was at fault with? Paired on the same inputs.
 
 For each at-fault episode of one forecaster (read from a run folder's records), the episode is simulated again with
-that forecaster driving, and at every forecast the loop issues the other forecaster is asked too, with the very
-same histories, scene and classes (replayed agents do not react to the robot, so the inputs are the same for both).
+that forecaster driving and the other as the loop's shadow forecaster (``EpisodeConfig.shadow_forecaster``: asked
+at every forecast with the very same histories, scene and classes, never seen by the controller; replayed agents do
+not react to the robot, so the inputs are the same for both).
 For the at-fault partner, over the forecasts issued from its first sight to the contact, each forecast is scored
 1.2 s ahead against the partner's logged position:
 
@@ -26,11 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-import testbed.runs.episode as episode_module
 from forecaster.data.root import resolve_data_root
 from testbed import plugins
-from testbed.runs import schedule
-from testbed.runs.episode import run_episode
+from testbed.runs.episode import Episode
 from testbed.runs.record import load_arrays
 from testbed.runs.results import read_records
 from testbed.scenario.loader import load_scenarios
@@ -51,32 +50,23 @@ def at_fault_episodes(run_dir: str, forecaster: str) -> dict[str, int]:
 
 
 def paired_forecasts(name: str, driver: str, other: str, data: str, scenario_file: str) -> tuple[list, dict]:
-    """Simulate ``name`` with ``driver``; return every issued forecast with ``other``'s on the same inputs, and the
+    """Simulate ``name`` with ``driver`` and ``other`` as the episode's shadow forecaster (the loop's own paired
+    comparison: the same rows, histories, scene and classes); return every issued forecast with the shadow's, and the
     record's arrays (the agents' logged positions near the robot)."""
     scene, index = name.rsplit("_", 2)[0], int(name.rsplit("_", 2)[1])
     scenario = next(s for s in load_scenarios(scenario_file, data=data, scenes=[scene], episodes=index + 1) if s.name == name)
-    other_fc = plugins.forecaster(other)
+    episode = Episode(scenario, plugins.forecaster(driver), plugins.controller("mpc", scenario.controller_options), data,
+                      shadow=plugins.forecaster(other))
     calls: list[dict] = []
-    original = schedule.forecast_agents
-
-    def both(world, forecaster, ctx, radius_m, max_agents, shadow=None):
-        issued = original(world, forecaster, ctx, radius_m, max_agents, shadow)
-        if issued is not None:
-            hist = world.histories(issued.ids, steps=schedule.HISTORY_STEPS, dt_s=schedule.FORECAST_DT_S)
-            classes = world.agents_now().classes
-            snap_ids = world.agents_now().ids
-            cls = np.array([classes[list(snap_ids).index(i)] for i in issued.ids])
-            pred = schedule.safe_predict(other_fc, hist, ctx, future=None, classes=cls)
+    while not episode.done:
+        due = episode.schedule.due(episode.world.step_index)
+        episode.prepare()
+        issued = episode.schedule.current
+        if due and issued is not None and abs(issued.issued_s - episode.world.time_s) < 1e-9:  # no latency: just issued
             calls.append({"t": issued.issued_s, "ids": issued.ids, "driver": (issued.trajectories, issued.probabilities),
-                          "other": (pred.trajectories, pred.probabilities)})
-        return issued
-
-    episode_module.forecast_agents = both
-    try:
-        rec = run_episode(scenario, plugins.forecaster(driver), plugins.controller("mpc", scenario.controller_options),
-                          data=data)
-    finally:
-        episode_module.forecast_agents = original
+                          "other": (issued.shadow_trajectories, issued.shadow_probabilities)})
+        episode.step()
+    rec = episode.record()
     return calls, {"record": rec, "arrays": load_arrays(rec)}
 
 

@@ -25,8 +25,8 @@ LATENCY_MODES = ("none", "measured", "fixed")
 class Issued:
     """One forecast as issued. Attributes: ids [N] agent ids of its rows; trajectories [N, K, 12, 2] m;
     probabilities [N, K]; positions [N, 2] and radii [N] of the agents when issued; issued_s; wall_ms;
-    shadow_trajectories [N, K', 12, 2] m: the shadow forecaster's prediction of the same rows from the same
-    inputs (None without one; scored beside the forecast, never seen by the controller)."""
+    shadow_trajectories [N, K', 12, 2] m and shadow_probabilities [N, K']: the shadow forecaster's prediction of
+    the same rows from the same inputs (None without one; scored beside the forecast, never seen by the controller)."""
 
     ids: np.ndarray
     trajectories: np.ndarray
@@ -36,6 +36,7 @@ class Issued:
     issued_s: float
     wall_ms: float
     shadow_trajectories: np.ndarray | None = None
+    shadow_probabilities: np.ndarray | None = None
 
     def as_forecast(self) -> Forecast:
         """The controller's view: step 0 is each agent's position when issued, then the 12 predicted steps."""
@@ -64,9 +65,9 @@ def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, rad
     t0 = time.perf_counter()
     pred = safe_predict(forecaster, hist, ctx, future=future, classes=classes)
     ms = (time.perf_counter() - t0) * 1000.0
-    shadow_traj = None if shadow is None else safe_predict(shadow, hist, ctx, future=future, classes=classes).trajectories
+    other = None if shadow is None else safe_predict(shadow, hist, ctx, future=future, classes=classes)
     return Issued(ids, pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order], world.time_s, ms,
-                  shadow_traj)
+                  *((other.trajectories, other.probabilities) if other is not None else ()))
 
 
 class ForecastSchedule:
