@@ -389,13 +389,13 @@ def avoidable_at_fault(rec: EpisodeRecord) -> float:
 
 @metric("foreseen_at_fault", "foreseen avoidable at-fault", rate=True, table=True, higher_is_better=False)
 def foreseen_at_fault(rec: EpisodeRecord) -> float:
-    """1 if an avoidable at-fault contact was shown by a forecast the controller held in time: the controller's
-    failure (forensics rule 5). ``avoidable_at_fault`` minus this is what the forecast did not show in time."""
+    """1 if an avoidable at-fault contact was shown by the forecast the controller held at its last chance: the
+    controller's failure (forensics rule 5; ``unforeseen_at_fault`` counts the others)."""
     return _any(_count(rec, lambda f: f.foreseen))
 
 
 @metric("unforeseen_at_fault", "unforeseen avoidable at-fault", rate=True, higher_is_better=False)
 def unforeseen_at_fault(rec: EpisodeRecord) -> float:
-    """1 if an avoidable at-fault contact was not shown in time by the forecast's recorded modes: the forecast's
-    failure (forensics rule 5)."""
+    """1 if an avoidable at-fault contact was not shown by the recorded modes of the forecast held at the last
+    chance: the forecast's failure (forensics rule 5)."""
     return _any(_count(rec, lambda f: f.avoidable and not f.foreseen))
