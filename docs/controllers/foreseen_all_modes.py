@@ -32,8 +32,10 @@ def rerun_all_modes(rec, data: str):
     meta = rec.meta
     name, scene = meta["scenario"]["name"], meta["scene_id"]
     index = int(name.rsplit("_", 2)[1])
-    scenario = next(s for s in load_scenarios(meta["scenario_file"], data=data, scenes=[scene], episodes=index + 1)
-                    if s.name == name)
+    scenario = next((s for s in load_scenarios(meta["scenario_file"], data=data, scenes=[scene], episodes=index + 1)
+                    if s.name == name), None)
+    if scenario is None:
+        raise SystemExit(f"{name}: no such scenario in {meta['scenario_file']} (scene {scene}, {index + 1} episodes)")
     config = EpisodeConfig(recorder=RecorderConfig(keep_modes=-1))
     controller = plugins.controller(meta["controller"], scenario.controller_options)
     return run_episode(scenario, plugins.forecaster(meta["forecaster"]), controller, rec.key, data=data, config=config)

@@ -54,7 +54,9 @@ def paired_forecasts(name: str, driver: str, other: str, data: str, scenario_fil
     comparison: the same rows, histories, scene and classes); return every issued forecast with the shadow's, and the
     record's arrays (the agents' logged positions near the robot)."""
     scene, index = name.rsplit("_", 2)[0], int(name.rsplit("_", 2)[1])
-    scenario = next(s for s in load_scenarios(scenario_file, data=data, scenes=[scene], episodes=index + 1) if s.name == name)
+    scenario = next((s for s in load_scenarios(scenario_file, data=data, scenes=[scene], episodes=index + 1) if s.name == name), None)
+    if scenario is None:
+        raise SystemExit(f"{name}: no such scenario in {scenario_file} (scene {scene}, {index + 1} episodes)")
     episode = Episode(scenario, plugins.forecaster(driver), plugins.controller("mpc", scenario.controller_options), data,
                       shadow=plugins.forecaster(other))
     calls: list[dict] = []
