@@ -16,10 +16,11 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS, horizon_steps_at
 
 __all__ = ["FORECAST_DT_S", "HISTORY_STEPS", "HORIZON_STEPS", "Forecaster", "ForecasterError", "LoggedFutureForecaster",
-           "Prediction", "SceneContext", "SceneFreeForecaster", "ClassAwareForecaster", "HasCheckpointId", "safe_predict", "validate_prediction"]
+           "Prediction", "SceneContext", "SceneFreeForecaster", "ClassAwareForecaster", "HasCheckpointId", "at_forecast_steps", "safe_predict",
+           "validate_prediction"]
 
 
 @dataclass(frozen=True)
@@ -46,9 +47,10 @@ class Prediction:
     """K future trajectories per agent.
 
     Attributes:
-        trajectories: float [N, K, 12, 2], metres, world frame.
+        trajectories: float [N, K, 12, 2], metres, world frame ([N, K, 4.8 s / dt, 2] for an oracle with a finer
+            ``future_dt_s``).
         probabilities: float [N, K], non-negative, rows sum to 1.
-        dt: seconds between future steps (0.4).
+        dt: seconds between future steps (0.4; an oracle's ``future_dt_s``).
     """
 
     trajectories: np.ndarray
@@ -77,13 +79,15 @@ class LoggedFutureForecaster(ABC):
     """Declares an oracle: the caller hands it the agents' logged future (ground truth).
 
     Only forecasters that subclass this ever see the future; the episode record says so
-    (``meta['uses_logged_future']``)."""
+    (``meta['uses_logged_future']``). ``future_dt_s`` is the step of the future it is handed and returns: the
+    forecasting step, or a divisor of it (an oracle that also knows what happens between two 0.4 s samples)."""
 
     name: str
+    future_dt_s: float = FORECAST_DT_S
 
     @abstractmethod
     def predict_with_future(self, history: np.ndarray, scene: "SceneContext | None", future: np.ndarray) -> "Prediction":
-        """``future``: float [N, 12, 2] metres, the logged positions (NaN where the log ends)."""
+        """``future``: float [N, 4.8 s / future_dt_s, 2] metres, the logged positions (NaN where the log ends)."""
 
     def predict(self, history: np.ndarray, scene: "SceneContext | None") -> "Prediction":
         raise ForecasterError(f"forecaster {self.name!r} is an oracle: call predict_with_future(history, scene, future)")
@@ -112,15 +116,18 @@ class ForecasterError(RuntimeError):
     """A forecaster raised or returned an invalid prediction; the message names it."""
 
 
-def validate_prediction(pred: Any, num_agents: int, name: str, k: int | None = None) -> Prediction:
-    """Check a forecaster's output against the contract; raise ForecasterError naming it."""
+def validate_prediction(pred: Any, num_agents: int, name: str, k: int | None = None,
+                        dt_s: float = FORECAST_DT_S) -> Prediction:
+    """Check a forecaster's output against the contract (steps of ``dt_s``, 0.4 s unless an oracle declares a
+    finer ``future_dt_s``); raise ForecasterError naming it."""
     if not isinstance(pred, Prediction):
         raise ForecasterError(f"forecaster {name!r} returned {type(pred).__name__}, expected forecaster.api.Prediction")
     traj = np.asarray(pred.trajectories)
     prob = np.asarray(pred.probabilities)
-    if traj.ndim != 4 or traj.shape[0] != num_agents or traj.shape[2:] != (HORIZON_STEPS, 2):
+    steps = horizon_steps_at(dt_s)
+    if traj.ndim != 4 or traj.shape[0] != num_agents or traj.shape[2:] != (steps, 2):
         raise ForecasterError(
-            f"forecaster {name!r}: trajectories have shape {traj.shape}, expected [{num_agents}, K, {HORIZON_STEPS}, 2]"
+            f"forecaster {name!r}: trajectories have shape {traj.shape}, expected [{num_agents}, K, {steps}, 2]"
         )
     if k is not None and traj.shape[1] != k:
         raise ForecasterError(f"forecaster {name!r}: returned K={traj.shape[1]} modes, expected K={k}")
@@ -134,9 +141,16 @@ def validate_prediction(pred: Any, num_agents: int, name: str, k: int | None = N
         raise ForecasterError(
             f"forecaster {name!r}: probabilities must sum to 1 per agent (got sums {prob.sum(axis=1)[:5]}...)"
         )
-    if abs(float(pred.dt) - FORECAST_DT_S) > 1e-9:
-        raise ForecasterError(f"forecaster {name!r}: dt={pred.dt}, expected {FORECAST_DT_S}")
-    return Prediction(traj.astype(np.float64, copy=False), prob.astype(np.float64, copy=False), FORECAST_DT_S)
+    if abs(float(pred.dt) - dt_s) > 1e-9:
+        raise ForecasterError(f"forecaster {name!r}: dt={pred.dt}, expected {dt_s}")
+    return Prediction(traj.astype(np.float64, copy=False), prob.astype(np.float64, copy=False), dt_s)
+
+
+def at_forecast_steps(trajectories: np.ndarray, dt_s: float) -> np.ndarray:
+    """[..., 12, 2]: the forecasting steps (0.4 s, 0.8 s, ...) of trajectories [..., 4.8 s / dt_s, 2], so a finer
+    oracle is scored by the same metric functions as every other forecaster."""
+    stride = horizon_steps_at(dt_s) // HORIZON_STEPS
+    return np.asarray(trajectories)[..., stride - 1::stride, :]
 
 
 def safe_predict(forecaster: Forecaster, history: np.ndarray, scene: SceneContext | None, k: int | None = None,
@@ -159,4 +173,5 @@ def safe_predict(forecaster: Forecaster, history: np.ndarray, scene: SceneContex
         raise
     except Exception as exc:  # noqa: BLE001 - re-raised with the forecaster's name
         raise ForecasterError(f"forecaster {name!r} raised {type(exc).__name__}: {exc}") from exc
-    return validate_prediction(pred, history.shape[0], name, k)
+    dt_s = forecaster.future_dt_s if isinstance(forecaster, LoggedFutureForecaster) else FORECAST_DT_S
+    return validate_prediction(pred, history.shape[0], name, k, dt_s)

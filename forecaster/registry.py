@@ -35,6 +35,8 @@ _REGISTRY: dict[str, RegistryEntry] = {
                               "K samples of CV with heading/speed/velocity noise fitted on the validation split"),
     "oracle": RegistryEntry("forecaster.models.baselines:Oracle",
                             "the logged future (evaluation/closed-loop upper bracket; a LoggedFutureForecaster)", True),
+    "oracle-dense": RegistryEntry("forecaster.models.baselines:DenseOracle",
+                                  "the logged future at 0.1 s, between the 0.4 s samples too (closed loop only)", True),
     "p2t": RegistryEntry("forecaster.models:make_p2t",
                          "seed paper: goal heatmap + max-ent IRL reward + grid plans + attention-GRU generator, 200 roll-outs k-means'd to K"),
     "p2t-pedestrian": RegistryEntry("forecaster.models:make_p2t_pedestrian",

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from forecaster.api import LoggedFutureForecaster, Prediction, SceneContext, SceneFreeForecaster
-from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS, horizon_steps_at
 from forecaster.digest import source_digest
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
@@ -172,12 +172,23 @@ class Oracle(LoggedFutureForecaster, SceneFreeForecaster):
     def predict_with_future(self, history: np.ndarray, scene: SceneContext | None, future: np.ndarray) -> Prediction:
         h = _check_history(history)
         fut = np.array(future, dtype=float)
-        if fut.shape != (len(h), HORIZON_STEPS, 2):
-            raise ValueError(f"oracle: future must be [N={len(h)}, {HORIZON_STEPS}, 2] metres, got shape {fut.shape}")
+        steps = horizon_steps_at(self.future_dt_s)
+        if fut.shape != (len(h), steps, 2):
+            raise ValueError(f"{self.name}: future must be [N={len(h)}, {steps}, 2] metres at {self.future_dt_s} s, "
+                             f"got shape {fut.shape}")
         pos, _ = last_observed(h)
         prev = pos
-        for t in range(HORIZON_STEPS):
+        for t in range(steps):
             bad = ~np.isfinite(fut[:, t]).all(axis=1)
             fut[bad, t] = prev[bad]
             prev = fut[:, t]
-        return Prediction(fut[:, None], np.ones((len(h), 1)))
+        return Prediction(fut[:, None], np.ones((len(h), 1)), self.future_dt_s)
+
+
+class DenseOracle(Oracle):
+    """The logged future at 0.1 s (the world's default step), not only at the 0.4 s forecasting steps: what a
+    box does between two samples (SDD's car boxes jump by up to 1.4 m and back, README "The MPC") is shown too.
+    Closed loop only (TrajNet's files hold 0.4 s samples); the bound on what any forecast could tell the robot."""
+
+    name = "oracle-dense"
+    future_dt_s = 0.1

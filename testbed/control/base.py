@@ -18,12 +18,13 @@ class Forecast:
 
     Attributes:
         trajectories: float [M, K, 13, 2] metres; step 0 is each agent's position when the
-            forecast was issued, steps 1..12 the prediction, ``dt_s`` apart.
+            forecast was issued, steps 1..12 the prediction, ``dt_s`` apart (an oracle with a finer step: 1 + 4.8 s /
+            ``dt_s`` steps).
         probabilities: float [M, K], rows sum to 1 for valid slots.
         radius_m: float [M] agent disc radii.
         valid: bool [M], True where the slot holds an agent with a forecast.
         age_s: seconds since the forecast was issued (step 0 time = now - age_s).
-        dt_s: spacing of the forecast steps (0.4 s).
+        dt_s: spacing of the forecast steps (0.4 s; an oracle's ``future_dt_s``).
     """
 
     trajectories: np.ndarray

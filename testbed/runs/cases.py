@@ -334,3 +334,18 @@ def escort_case(fan_rad: float = 0.35, modes: int = 3) -> Case:
     fan = [track(a) for a in np.linspace(-fan_rad, fan_rad, modes)]
     return Case("escort", plaza_scene(), _scenario((5.0, 5.0, np.pi / 2), (5.0, 15.0)), [track(0.0)], [fan],
                 [[1.0 / modes] * modes], "modes", 20.0)
+
+
+def jumping_box_case(t_jump_s: float = 6.0) -> Case:
+    """(10) nexus_5_070's kind of contact, made analytic: a box standing 0.9 m (centre) beside the robot's line
+    jumps 0.7 m onto it for the three 0.1 s steps between two 0.4 s forecast samples (``t_jump_s`` + 0.1 .. + 0.3 s),
+    then back, as SDD's hand-drawn car boxes do. With the default the robot reaches x = 7.6 m at t = 6.2 s, so the
+    jump meets it. Every 0.4 s sample shows the box at home: only ``oracle-dense`` is told of the jump."""
+    home, away = np.array([8.0, 10.9]), np.array([8.0, 10.2])
+
+    def at(t: float) -> np.ndarray:
+        t = np.asarray(t, float)
+        jumped = (t > t_jump_s + 0.05) & (t < t_jump_s + 0.35)
+        return np.where(jumped[..., None], away, home)
+
+    return Case("jumping_box", plaza_scene(), _scenario((2.0, 10.0, 0.0), (16.0, 10.0)), [at], prediction="cv", duration_s=20.0)

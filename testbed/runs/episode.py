@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from forecaster.api import Forecaster, ForecasterError, LoggedFutureForecaster
+from forecaster.api import Forecaster, ForecasterError, LoggedFutureForecaster, at_forecast_steps
 from forecaster.constants import FORECAST_DT_S, HORIZON_STEPS
 from forecaster.metrics import per_sample_errors
 from testbed.control.base import ControlObservation, Controller, Forecast, ReportsPlan, ReportsStats
@@ -142,8 +142,9 @@ class Episode:
             else:
                 avail = world.step_index + int(math.ceil((ready - now) / world.dt_s - 1e-9))
                 rec.record_forecast(world.step_index, avail, issued.ids, issued.trajectories, issued.probabilities,
-                                    issued.wall_ms)
-                self._to_score.append((world.step_index, issued.ids, issued.trajectories, issued.shadow_trajectories))
+                                    issued.wall_ms, issued.dt_s)
+                self._to_score.append((world.step_index, issued.ids, at_forecast_steps(issued.trajectories, issued.dt_s),
+                                       issued.shadow_trajectories))
         self._obs = world.control_observation()
         self.forecast_seen = self.schedule.seen(now, self._obs.agent_ids)
         self._prepared_at = world.step_index

@@ -57,7 +57,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from forecaster.constants import HORIZON_STEPS
 from testbed.runs.record import EpisodeRecord, held_forecast, load_arrays
 from testbed.scenario.spec import RobotLimits
 from testbed.control.rollout import at_fault_onsets, rollout
@@ -170,7 +169,8 @@ def _foreseen_s(arr: dict[str, np.ndarray], agent_id: int, robot: np.ndarray, k0
     fc, row = held.forecast, list(held.ids).index(agent_id)
     traj = fc.trajectories[row]
     ok = np.isfinite(traj).all(axis=(1, 2))  # the recorded modes (and a recorded position at issue)
-    steps = np.arange(k_last, min(kc, held.issued_step + int(round(HORIZON_STEPS * fc.dt_s / dt_s))) + 1)
+    horizon = int(round((traj.shape[1] - 1) * fc.dt_s / dt_s))  # world steps the forecast covers
+    steps = np.arange(k_last, min(kc, held.issued_step + horizon) + 1)
     if not ok.any() or steps.size == 0:
         return float("nan")
     at = fc.positions_at((steps - held.issued_step) * dt_s)[row][ok]  # [modes, steps, 2]

@@ -208,8 +208,8 @@ def held_forecast(arrays: dict[str, np.ndarray], step: int) -> HeldForecast | No
     radius[known] = arrays["agent_radius_m"][cols[known]]
     modes = arrays["fc_traj"][a:b].astype(float)
     traj = np.concatenate([np.repeat(now[:, None, None], modes.shape[1], axis=1), modes], axis=2)
-    return HeldForecast(issued, ids, Forecast(traj, arrays["fc_prob"][a:b], radius, np.ones(len(ids), bool), 0.0,
-                                              FORECAST_DT_S))
+    dt = float(arrays["fc_dt_s"]) if "fc_dt_s" in arrays else FORECAST_DT_S  # records before session 16: 0.4 s
+    return HeldForecast(issued, ids, Forecast(traj, arrays["fc_prob"][a:b], radius, np.ones(len(ids), bool), 0.0, dt))
 
 
 @lru_cache(maxsize=8)

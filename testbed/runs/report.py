@@ -94,7 +94,7 @@ def summarize_run(run_dir: str | Path, data: str | Path | None = None, trajnet: 
 
 
 def _order(name: str) -> tuple[int, str]:
-    known = ["static", "cv", "cv-noise", "p2t", "oracle"]
+    known = ["static", "cv", "cv-noise", "p2t", "oracle", "oracle-dense"]
     return (known.index(name) if name in known else len(known) - 0.5, name)
 
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from forecaster.api import Forecaster, LoggedFutureForecaster, SceneContext, safe_predict
-from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS
+from forecaster.api import Forecaster, LoggedFutureForecaster, SceneContext, at_forecast_steps, safe_predict
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, horizon_steps_at
 from testbed.control.base import Forecast
 
 LATENCY_MODES = ("none", "measured", "fixed")
@@ -23,10 +23,12 @@ LATENCY_MODES = ("none", "measured", "fixed")
 
 @dataclass(frozen=True)
 class Issued:
-    """One forecast as issued. Attributes: ids [N] agent ids of its rows; trajectories [N, K, 12, 2] m;
-    probabilities [N, K]; positions [N, 2] and radii [N] of the agents when issued; issued_s; wall_ms;
-    shadow_trajectories [N, K', 12, 2] m and shadow_probabilities [N, K']: the shadow forecaster's prediction of
-    the same rows from the same inputs (None without one; scored beside the forecast, never seen by the controller)."""
+    """One forecast as issued. Attributes: ids [N] agent ids of its rows; trajectories [N, K, 12, 2] m
+    ([N, K, 4.8 s / dt_s, 2] for an oracle with a finer step); probabilities [N, K]; positions [N, 2] and radii [N]
+    of the agents when issued; issued_s; wall_ms; shadow_trajectories [N, K', 12, 2] m (at the 0.4 s forecasting
+    steps) and shadow_probabilities [N, K']: the shadow forecaster's prediction of the same rows from the same inputs
+    (None without one; scored beside the forecast, never seen by the controller); dt_s: the step of
+    ``trajectories``."""
 
     ids: np.ndarray
     trajectories: np.ndarray
@@ -37,12 +39,21 @@ class Issued:
     wall_ms: float
     shadow_trajectories: np.ndarray | None = None
     shadow_probabilities: np.ndarray | None = None
+    dt_s: float = FORECAST_DT_S
 
     def as_forecast(self) -> Forecast:
-        """The controller's view: step 0 is each agent's position when issued, then the 12 predicted steps."""
+        """The controller's view: step 0 is each agent's position when issued, then the predicted steps."""
         traj = np.concatenate([np.repeat(self.positions[:, None, None, :], self.trajectories.shape[1], axis=1),
                                self.trajectories], axis=2)
-        return Forecast(traj, self.probabilities, self.radii, np.ones(len(self.ids), bool), 0.0, FORECAST_DT_S)
+        return Forecast(traj, self.probabilities, self.radii, np.ones(len(self.ids), bool), 0.0, self.dt_s)
+
+
+def _logged_future(world, ids: np.ndarray, forecaster: Forecaster | None) -> np.ndarray | None:
+    """The log's future of ``ids`` at the step ``forecaster`` asks for, for a declared oracle only (None else)."""
+    if not isinstance(forecaster, LoggedFutureForecaster):
+        return None
+    dt = forecaster.future_dt_s
+    return world.logged_future(ids, steps=horizon_steps_at(dt), dt_s=dt)
 
 
 def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, radius_m: float, max_agents: int,
@@ -60,14 +71,15 @@ def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, rad
         return None
     ids, classes = snap.ids[order], snap.classes[order]
     hist = world.histories(ids, steps=HISTORY_STEPS, dt_s=FORECAST_DT_S)
-    oracle = any(isinstance(f, LoggedFutureForecaster) for f in (forecaster, shadow))
-    future = world.logged_future(ids, steps=HORIZON_STEPS, dt_s=FORECAST_DT_S) if oracle else None
+    future = _logged_future(world, ids, forecaster)
     t0 = time.perf_counter()
     pred = safe_predict(forecaster, hist, ctx, future=future, classes=classes)
     ms = (time.perf_counter() - t0) * 1000.0
-    other = None if shadow is None else safe_predict(shadow, hist, ctx, future=future, classes=classes)
+    other = None if shadow is None else safe_predict(shadow, hist, ctx, future=_logged_future(world, ids, shadow),
+                                                     classes=classes)
     return Issued(ids, pred.trajectories, pred.probabilities, snap.positions[order], snap.radii[order], world.time_s, ms,
-                  *((other.trajectories, other.probabilities) if other is not None else ()))
+                  None if other is None else at_forecast_steps(other.trajectories, other.dt),
+                  None if other is None else other.probabilities, pred.dt)
 
 
 class ForecastSchedule:

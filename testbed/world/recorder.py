@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from forecaster.constants import FORECAST_DT_S, HORIZON_STEPS
 from forecaster.metrics import PerSampleErrors
 from testbed.world.contacts import Contact
 from testbed.world.robot import RobotState
@@ -59,6 +60,7 @@ class Recorder:
         self._agent_rows: list[tuple[np.ndarray, np.ndarray]] = []  # per state: (ids [n], xy [n, 2])
         self.controller_ms: list[float] = []
         self.forecaster_ms: list[float] = []
+        self.forecast_dt_s = FORECAST_DT_S
         self.forecast_min_ade_m: list[float] = []
         self.forecast_min_fde_m: list[float] = []
         self.shadow_min_ade_m: list[float] = []  # the shadow forecaster's, row for row beside forecast_min_*
@@ -96,9 +98,11 @@ class Recorder:
 
     # ----- written by the episode core ------------------------------------------------------------
     def record_forecast(self, step: int, available_step: int, ids: np.ndarray, trajectories: np.ndarray,
-                        probabilities: np.ndarray, wall_ms: float) -> None:
-        """One issued forecast: rows ``ids``, trajectories [N, K, 12, 2] m (the ``keep_modes`` most probable kept)."""
+                        probabilities: np.ndarray, wall_ms: float, dt_s: float = FORECAST_DT_S) -> None:
+        """One issued forecast: rows ``ids``, trajectories [N, K, T, 2] m (the ``keep_modes`` most probable kept),
+        ``dt_s`` apart (0.4 s; finer for an oracle that declares it, the same for every forecast of an episode)."""
         self.forecaster_ms.append(float(wall_ms))
+        self.forecast_dt_s = float(dt_s)
         keep = self.config.keep_modes
         traj, prob = np.asarray(trajectories), np.asarray(probabilities)
         if keep >= 0:
@@ -141,7 +145,8 @@ class Recorder:
         out["fc_available_step"] = np.array([f[1] for f in fcs], np.int32)
         out["fc_rows"] = np.array([len(f[2]) for f in fcs], np.int32)
         out["fc_ids"] = np.concatenate([f[2] for f in fcs]).astype(np.int64) if fcs else np.zeros(0, np.int64)
-        traj = np.full((int(out["fc_rows"].sum()), k, 12, 2), np.nan, np.float32)
+        steps = max((f[3].shape[2] for f in fcs), default=HORIZON_STEPS)
+        traj = np.full((int(out["fc_rows"].sum()), k, steps, 2), np.nan, np.float32)
         prob = np.zeros((len(traj), k), np.float32)
         r = 0
         for f in fcs:
@@ -149,6 +154,7 @@ class Recorder:
             traj[r:r + n, :kk], prob[r:r + n, :kk] = f[3], f[4]
             r += n
         out["fc_traj"], out["fc_prob"] = traj, prob
+        out["fc_dt_s"] = np.array(self.forecast_dt_s, np.float64)
         if self.config.keep_plans and self.plans:
             n = max((p.shape[0] for p in self.plans if p is not None), default=0)
             plans = np.full((len(self.plans), n, 5), np.nan, np.float32)

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from forecaster.api import ForecasterError, Prediction, safe_predict, validate_prediction
+from forecaster.api import ForecasterError, Prediction, at_forecast_steps, safe_predict, validate_prediction
+from forecaster.constants import horizon_steps_at
 from forecaster.registry import load_forecaster
-from forecaster.models.baselines import ConstantVelocity, ConstantVelocityNoise, Oracle, fit_velocity
+from forecaster.models.baselines import ConstantVelocity, ConstantVelocityNoise, DenseOracle, Oracle, fit_velocity
 
 CONTRACT_MODELS = ["static", "cv", "cv-noise"]
 
@@ -72,6 +73,30 @@ def test_oracle_returns_future_and_requires_it():
     out = safe_predict(o, straight_history(1), None, future=fut).trajectories[0, 0]
     np.testing.assert_allclose(out[:5], fut[0, :5])
     np.testing.assert_allclose(out[5:], np.repeat(fut[0, 4:5], 7, axis=0))
+
+
+def test_dense_oracle_returns_its_finer_future_whose_every_4th_step_is_the_forecast_step():
+    o = DenseOracle()
+    fut = np.arange(96, dtype=float).reshape(1, 48, 2)
+    pred = safe_predict(o, straight_history(1), None, future=fut)
+    assert pred.dt == pytest.approx(0.1) and pred.trajectories.shape == (1, 1, 48, 2)
+    # the 0.4 s, 0.8 s, ... samples: what Oracle would return from the 12-step future
+    np.testing.assert_allclose(at_forecast_steps(pred.trajectories, pred.dt)[0, 0], fut[0, 3::4])
+    with pytest.raises(ForecasterError, match=r"oracle-dense.*\[N=1, 48, 2\]"):
+        safe_predict(o, straight_history(1), None, future=fut[:, :12])
+    with pytest.raises(ValueError, match="does not divide"):
+        horizon_steps_at(0.3)
+
+
+def test_a_forecaster_that_is_not_an_oracle_must_keep_the_0_4_s_step():
+    class Fine:
+        name = "fine"
+
+        def predict(self, history, scene):
+            return Prediction(np.zeros((len(history), 1, 48, 2)), np.ones((len(history), 1)), 0.1)
+
+    with pytest.raises(ForecasterError, match=r"'fine'.*expected \[1, K, 12, 2\]"):
+        safe_predict(Fine(), straight_history(1), None)
 
 
 def test_only_declared_oracles_get_the_future():

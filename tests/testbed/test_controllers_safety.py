@@ -6,7 +6,8 @@ import pytest
 
 from forecaster.registry import load_forecaster
 from testbed.control import load_controller
-from testbed.runs.cases import biker_track_end_case, case_episode, case_record, head_on_case, plaza_scene, polyline_track, run_case
+from testbed.runs.cases import biker_track_end_case, case_episode, case_record, head_on_case, jumping_box_case, plaza_scene
+from testbed.runs.cases import polyline_track, run_case
 from testbed.runs.cases import Case, _scenario
 from testbed.runs.forensics import classify_contacts
 
@@ -26,6 +27,20 @@ def test_oracle_controllers_avoid_the_biker_whose_track_ends(controller):
     rec = case_record(biker_track_end_case(), load_controller(controller), forecaster=load_forecaster("oracle"))
     assert not rec.contacts, rec.contacts
     assert rec.terminated
+
+
+def test_only_the_dense_oracle_is_told_of_a_box_that_jumps_between_two_forecast_samples():
+    """nexus_5_070's kind of contact: the 0.4 s oracle's robot meets the jump at fault, a contact the forensics call
+    avoidable but not foreseen; told of the jump (``oracle-dense``, 0.1 s), the same MPC keeps clear and arrives."""
+    case = jumping_box_case()
+    sparse = case_record(case, load_controller("mpc"), forecaster=load_forecaster("oracle"))
+    [verdict] = classify_contacts(sparse)
+    assert sparse.contacts[0].at_fault and 6.1 <= sparse.contacts[0].time_s <= 6.4
+    assert verdict.avoidable and np.isnan(verdict.foreseen_s)
+    assert sparse.arrays["fc_traj"].shape[2] == 12 and float(sparse.arrays["fc_dt_s"]) == pytest.approx(0.4)
+    dense = case_record(case, load_controller("mpc"), forecaster=load_forecaster("oracle-dense"))
+    assert not dense.contacts and dense.terminated
+    assert dense.arrays["fc_traj"].shape[2] == 48 and float(dense.arrays["fc_dt_s"]) == pytest.approx(0.1)
 
 
 def test_sampling_reaches_the_goal_in_an_empty_scene():

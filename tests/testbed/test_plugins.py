@@ -44,6 +44,6 @@ def test_every_registered_forecaster_has_a_checkpoint_id():
         assert isinstance(cid, str) and len(cid) == 16, name
 
 
-def test_only_the_oracle_declares_it_uses_the_logged_future():
+def test_only_the_oracles_declare_they_use_the_logged_future():
     declared = {n for n in available_forecasters() if isinstance(plugins.forecaster(n), LoggedFutureForecaster)}
-    assert declared == {"oracle"}
+    assert declared == {"oracle", "oracle-dense"}
