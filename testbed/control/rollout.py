@@ -48,7 +48,8 @@ def rollout(start: np.ndarray, v_cmd: np.ndarray, w_cmd: np.ndarray, limits: Rob
 def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray, dt_s: float,
                     while_overlapping: bool = False, any_direction: np.ndarray | None = None) -> np.ndarray:
     """bool [C]: whether robot path c [C, T+1, 5] has an at-fault contact onset with any partner
-    [P, T+1, 2] (NaN = unknown at that step; reach_m [P] = robot + partner radius). An overlap already
+    [P, T+1, 2] (NaN = unknown at that step; reach_m [P] or [P, T+1] = robot + partner radius, per step where
+    it grows, as for the safety filter's agents of unknown velocity). An overlap already
     present at step 0 is an onset there (the forensics' view: the partner appeared on the robot).
 
     ``while_overlapping``: stricter, for the safety filter: every step inside the reach counts, not only
@@ -60,7 +61,8 @@ def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray
         return np.zeros(len(paths), bool)
     rel = partners[None] - paths[:, None, :, :2]  # [C, P, T+1, 2]
     d = np.linalg.norm(rel, axis=-1)
-    overlap = np.isfinite(d) & (d < np.asarray(reach_m, float)[None, :, None])
+    reach = np.asarray(reach_m, float)
+    overlap = np.isfinite(d) & (d < (reach[None, :, None] if reach.ndim == 1 else reach[None]))
     before = np.concatenate([np.zeros(overlap.shape[:2] + (1,), bool), overlap[..., :-1]], axis=-1)
     onset = overlap if while_overlapping else overlap & ~before
     vel = np.empty(paths.shape[:2] + (2,))

@@ -5,7 +5,9 @@ before any collision; a contact it suffers at rest is the other party's. The fil
 controller's command against the forecast modes whose probability is at least ``probability_floor``
 (0: every mode) and against the observed agents that have no forecast yet (an agent that appeared since the last
 forecast): at their observed velocity, or, while their velocity is not yet known (``unknown_for_s`` after
-they appear: the forecast period by default), moving at ``unknown_speed_mps`` in any of 8 directions:
+they appear: the forecast period by default), anywhere within the disc it could reach at ``unknown_speed_mps``
+(a reach growing by ``unknown_speed_mps`` × t: until session 16 it was 8 headings, and the robot could drive
+between two of them, tests/testbed/test_controllers_safety.py):
 
 1. roll the robot out (``testbed.control.rollout``, the world's model) over ``horizon_s``: the
    command for one step, then braking at the limit with the command's turn rate held;
@@ -32,10 +34,6 @@ from testbed.control.rollout import at_fault_onsets, rollout
 from testbed.scenario.spec import RobotLimits
 
 __all__ = ["AgentTracker", "SafetyFilter", "evasive_manoeuvres"]
-
-# an agent whose velocity is unknown may come from any side: 8 headings stand for its reachable disc
-GHOST_DIRECTIONS = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], axis=1)
-
 
 def evasive_manoeuvres(limits: RobotLimits, v0: float) -> list[tuple[str, float, float]]:
     """(name, commanded v, commanded ω) held constant: brake / hold / full speed × ω ∈ {0, ±ω_max/2, ±ω_max}."""
@@ -139,47 +137,58 @@ class SafetyFilter:
     def partners(self, observation: ControlObservation, forecast: Forecast, dt_s: float,
                  robot_radius_m: float, first_sight: np.ndarray | None = None,
                  jitter_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Positions [P, T+1, 2] on the filter's grid (t = 0, dt, ..., horizon), reaches [P], and which
-        partners stand for an agent whose velocity is unknown [P] (any overlap with them while moving counts)."""
-        steps = int(round(self.horizon_s / dt_s))
-        t = dt_s * np.arange(steps + 1)
-        pos, reach, unknown = [], [], []
-        valid = np.asarray(forecast.valid, bool)
+        """Positions [P, T+1, 2] on the filter's grid (t = 0, dt, ..., horizon), reaches [P, T+1] (centre distances
+        that count as touching), and which partners stand for an agent whose velocity is unknown [P] (any overlap
+        with them while moving counts)."""
+        t = dt_s * np.arange(int(round(self.horizon_s / dt_s)) + 1)
         n_obs = len(np.asarray(observation.agent_positions).reshape(-1, 2))
-        jitter = np.zeros(max(n_obs, len(valid)))
+        jitter = np.zeros(max(n_obs, len(forecast.valid)))
         if jitter_m is not None:
             jitter[: len(jitter_m)] = self.jitter_margin(jitter_m)
-        if valid.any():
-            future = forecast.positions_at(t)[valid]  # [M, K, T+1, 2]
-            prob = np.asarray(forecast.probabilities, float)[valid]
-            keep = (prob >= self.probability_floor) | (prob >= prob.max(axis=1, keepdims=True))
-            speed = np.linalg.norm(np.diff(forecast.trajectories[valid], axis=2), axis=-1).max(axis=(1, 2)) / forecast.dt_s
-            vel = np.asarray(observation.agent_velocities, float).reshape(-1, 2)
-            rows = np.flatnonzero(valid)
-            seen = rows < len(vel)
-            speed[seen] = np.fmax(speed[seen], np.linalg.norm(np.nan_to_num(vel[rows[seen]]), axis=1))
-            r = np.asarray(forecast.radius_m, float)[valid] + self.sample_margin(speed, forecast.dt_s) + jitter[rows]
-            pos.append(future[keep])
-            reach.append(np.repeat(r[:, None], prob.shape[1], axis=1)[keep])
-            unknown.append(np.zeros(int(keep.sum()), bool))
+        parts = [self._forecast_partners(observation, forecast, t, jitter),
+                 self._observed_partners(observation, forecast, t, jitter, first_sight)]
+        pos, reach, unknown = (np.concatenate(x) for x in zip(*parts))
+        return pos, reach + robot_radius_m + self.margin_m, unknown
+
+    def _forecast_partners(self, observation: ControlObservation, forecast: Forecast, t: np.ndarray,
+                           jitter: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every kept mode of every forecast agent at times ``t``, its reach widened for the motion between two
+        forecast samples and for the agent's jitter."""
+        valid = np.asarray(forecast.valid, bool)
+        if not valid.any():
+            return np.zeros((0, len(t), 2)), np.zeros((0, len(t))), np.zeros(0, bool)
+        future = forecast.positions_at(t)[valid]  # [M, K, T+1, 2]
+        prob = np.asarray(forecast.probabilities, float)[valid]
+        keep = (prob >= self.probability_floor) | (prob >= prob.max(axis=1, keepdims=True))
+        speed = np.linalg.norm(np.diff(forecast.trajectories[valid], axis=2), axis=-1).max(axis=(1, 2)) / forecast.dt_s
+        vel = np.asarray(observation.agent_velocities, float).reshape(-1, 2)
+        rows = np.flatnonzero(valid)
+        seen = rows < len(vel)
+        speed[seen] = np.fmax(speed[seen], np.linalg.norm(np.nan_to_num(vel[rows[seen]]), axis=1))
+        r = np.asarray(forecast.radius_m, float)[valid] + self.sample_margin(speed, forecast.dt_s) + jitter[rows]
+        reach = np.repeat(r[:, None], prob.shape[1], axis=1)[keep]
+        return future[keep], np.repeat(reach[:, None], len(t), axis=1), np.zeros(int(keep.sum()), bool)
+
+    def _observed_partners(self, observation: ControlObservation, forecast: Forecast, t: np.ndarray,
+                           jitter: np.ndarray, first_sight: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The observed agents no forecast holds: at their observed velocity, or, while it is unknown, standing
+        where they are with a reach growing at ``unknown_speed_mps`` (the disc they could reach by each time)."""
         obs = np.asarray(observation.agent_positions, float).reshape(-1, 2)
+        valid = np.asarray(forecast.valid, bool)
         has_fc = np.zeros(len(obs), bool)
         has_fc[: min(len(valid), len(obs))] = valid[: len(obs)]
         alone = np.isfinite(obs).all(axis=1) & ~has_fc
-        if alone.any():
-            new = np.zeros(len(obs), bool) if first_sight is None else np.asarray(first_sight, bool)[: len(obs)]
-            vel = np.nan_to_num(np.asarray(observation.agent_velocities, float).reshape(-1, 2))
-            known, ghost = np.flatnonzero(alone & ~new), np.flatnonzero(alone & new)
-            n_dir = len(GHOST_DIRECTIONS)  # velocity unknown: one partner per heading
-            rows = np.concatenate([known, np.repeat(ghost, n_dir)])
-            v = np.concatenate([vel[known], np.tile(self.unknown_speed_mps * GHOST_DIRECTIONS, (len(ghost), 1))])
-            pos.append(obs[rows][:, None] + v[:, None] * t[None, :, None])
-            grow = self.sample_margin(np.linalg.norm(v, axis=1), forecast.dt_s)
-            reach.append(np.asarray(observation.agent_radius_m, float)[rows] + grow + jitter[rows])
-            unknown.append(np.repeat([False, True], [len(known), len(ghost) * n_dir]))
-        if not pos:
-            return np.zeros((0, steps + 1, 2)), np.zeros(0), np.zeros(0, bool)
-        return np.concatenate(pos), np.concatenate(reach) + robot_radius_m + self.margin_m, np.concatenate(unknown)
+        new = np.zeros(len(obs), bool) if first_sight is None else np.asarray(first_sight, bool)[: len(obs)]
+        known, ghost = np.flatnonzero(alone & ~new), np.flatnonzero(alone & new)
+        vel = np.nan_to_num(np.asarray(observation.agent_velocities, float).reshape(-1, 2))
+        radius = np.asarray(observation.agent_radius_m, float).reshape(-1)
+        rows = np.concatenate([known, ghost])
+        v = np.concatenate([vel[known], np.zeros((len(ghost), 2))])
+        pos = obs[rows][:, None] + v[:, None] * t[None, :, None]
+        grow = np.concatenate([np.repeat(self.sample_margin(np.linalg.norm(vel[known], axis=1), forecast.dt_s)[:, None],
+                                         len(t), axis=1), np.repeat(self.unknown_speed_mps * t[None], len(ghost), axis=0)])
+        reach = (radius[rows] + jitter[rows])[:, None] + grow.reshape(len(rows), len(t))
+        return pos, reach, np.repeat([False, True], [len(known), len(ghost)])
 
     def sample_margin(self, speed_mps: np.ndarray, forecast_dt_s: float) -> np.ndarray:
         """The reach an agent gets for moving between two forecast samples: speed × dt / 4, at most
@@ -222,7 +231,7 @@ class SafetyFilter:
         w_cmd = np.array([[mw] * steps for _, _, mw in moves])
         def at_fault(v_seq: np.ndarray, w_seq: np.ndarray) -> np.ndarray:  # the present (step 0) cannot be changed
             paths = rollout(robot, v_seq, w_seq, limits, dt_s)[:, 1:]
-            return at_fault_onsets(paths, partners[:, 1:], reach, dt_s, while_overlapping=True, any_direction=unknown)
+            return at_fault_onsets(paths, partners[:, 1:], reach[:, 1:], dt_s, while_overlapping=True, any_direction=unknown)
 
         if not at_fault(v_cmd[:1], w_cmd[:1])[0]:
             return command, ""

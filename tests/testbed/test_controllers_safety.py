@@ -180,6 +180,22 @@ def test_safety_filter_brakes_at_first_sight_of_an_agent_whose_velocity_is_unkno
     assert f.filter((1.0, 0.0), moving, Forecast.empty(), lim, 0.1, first_sight=~new)[1]
 
 
+def test_an_agent_of_unknown_velocity_leaves_no_gap_to_drive_through():
+    """deathCircle_4_005 (a non-test video, session 16): a biker appears 2.86 m from a robot at 0.89 m/s. Its 5 m/s
+    stand-ins were 8 rays, 45° apart; holding speed straight on passed between two of them, the filter sent it, and
+    the biker met the robot 0.6 s later. "Any direction" is a disc growing at 5 m/s: from every bearing on that ring
+    the robot must brake, whichever way it would turn."""
+    from testbed.control.base import Forecast
+    from testbed.control.safety import SafetyFilter
+    from testbed.scenario.spec import RobotLimits
+
+    lim, robot, f = RobotLimits(), [0.0, 0.0, 0.0, 0.89, 0.0], SafetyFilter()
+    for bearing in np.radians(np.arange(0.0, 360.0, 5.0)):
+        obs = _observe(3.0, robot, [[2.86 * np.cos(bearing), 2.86 * np.sin(bearing)]], [[0.0, 0.0]], [4])
+        command, why = f.filter((0.9, 0.0), obs, Forecast.empty(), lim, 0.1, first_sight=np.array([True]))
+        assert why.startswith("brake") and command[0] == lim.v_min_mps, (np.degrees(bearing), why)
+
+
 def test_safety_filter_keeps_braking_for_a_new_agent_until_a_forecast_can_hold_it():
     """nexus_4's pedestrian, made analytic: it appears 1.5 m beside a robot driving at 1 m/s, and in the next step its
     box has moved 0.15 m away (one 0.1 s difference of a wobbling box: "walking away at 1.5 m/s"). With the velocity
