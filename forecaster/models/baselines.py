@@ -174,8 +174,9 @@ class Oracle(LoggedFutureForecaster, SceneFreeForecaster):
         fut = np.array(future, dtype=float)
         steps = horizon_steps_at(self.future_dt_s)
         if fut.shape != (len(h), steps, 2):
+            hint = "" if steps == HORIZON_STEPS else " (closed loop only: TrajNet's files hold 0.4 s samples)"
             raise ValueError(f"{self.name}: future must be [N={len(h)}, {steps}, 2] metres at {self.future_dt_s} s, "
-                             f"got shape {fut.shape}")
+                             f"got shape {fut.shape}{hint}")
         pos, _ = last_observed(h)
         prev = pos
         for t in range(steps):
