@@ -124,7 +124,10 @@ def validate_prediction(pred: Any, num_agents: int, name: str, k: int | None = N
         raise ForecasterError(f"forecaster {name!r} returned {type(pred).__name__}, expected forecaster.api.Prediction")
     traj = np.asarray(pred.trajectories)
     prob = np.asarray(pred.probabilities)
-    steps = horizon_steps_at(dt_s)
+    try:
+        steps = horizon_steps_at(dt_s)
+    except ValueError as exc:
+        raise ForecasterError(f"forecaster {name!r}: future_dt_s = {dt_s}: {exc}") from exc
     if traj.ndim != 4 or traj.shape[0] != num_agents or traj.shape[2:] != (steps, 2):
         raise ForecasterError(
             f"forecaster {name!r}: trajectories have shape {traj.shape}, expected [{num_agents}, K, {steps}, 2]"

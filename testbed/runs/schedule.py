@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from forecaster.api import Forecaster, LoggedFutureForecaster, SceneContext, at_forecast_steps, safe_predict
+from forecaster.api import Forecaster, ForecasterError, LoggedFutureForecaster, SceneContext, at_forecast_steps, safe_predict
 from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, horizon_steps_at
 from testbed.control.base import Forecast
 
@@ -53,7 +53,11 @@ def _logged_future(world, ids: np.ndarray, forecaster: Forecaster | None) -> np.
     if not isinstance(forecaster, LoggedFutureForecaster):
         return None
     dt = forecaster.future_dt_s
-    return world.logged_future(ids, steps=horizon_steps_at(dt), dt_s=dt)
+    try:
+        steps = horizon_steps_at(dt)
+    except ValueError as exc:
+        raise ForecasterError(f"forecaster {forecaster.name!r}: future_dt_s = {dt}: {exc}") from exc
+    return world.logged_future(ids, steps=steps, dt_s=dt)
 
 
 def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, radius_m: float, max_agents: int,

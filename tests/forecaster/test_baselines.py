@@ -87,6 +87,12 @@ def test_dense_oracle_returns_its_finer_future_whose_every_4th_step_is_the_forec
     with pytest.raises(ValueError, match="does not divide"):
         horizon_steps_at(0.3)
 
+    class Odd(DenseOracle):
+        name, future_dt_s = "odd", 0.3
+
+    with pytest.raises(ForecasterError, match=r"'odd'.*0.3 s does not divide the forecasting step 0.4"):
+        safe_predict(Odd(), straight_history(1), None, future=np.zeros((1, 16, 2)))
+
 
 def test_a_forecaster_that_is_not_an_oracle_must_keep_the_0_4_s_step():
     class Fine:
