@@ -185,9 +185,10 @@ class SafetyFilter:
         rows = np.concatenate([known, ghost])
         v = np.concatenate([vel[known], np.zeros((len(ghost), 2))])
         pos = obs[rows][:, None] + v[:, None] * t[None, :, None]
-        grow = np.concatenate([np.repeat(self.sample_margin(np.linalg.norm(vel[known], axis=1), forecast.dt_s)[:, None],
-                                         len(t), axis=1), np.repeat(self.unknown_speed_mps * t[None], len(ghost), axis=0)])
-        reach = (radius[rows] + jitter[rows])[:, None] + grow.reshape(len(rows), len(t))
+        between_samples = np.broadcast_to(self.sample_margin(np.linalg.norm(vel[known], axis=1), forecast.dt_s)[:, None],
+                                          (len(known), len(t)))
+        reachable = np.broadcast_to(self.unknown_speed_mps * t, (len(ghost), len(t)))
+        reach = (radius[rows] + jitter[rows])[:, None] + np.concatenate([between_samples, reachable])
         return pos, reach, np.repeat([False, True], [len(known), len(ghost)])
 
     def sample_margin(self, speed_mps: np.ndarray, forecast_dt_s: float) -> np.ndarray:
