@@ -46,7 +46,8 @@ def rollout(start: np.ndarray, v_cmd: np.ndarray, w_cmd: np.ndarray, limits: Rob
 
 
 def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray, dt_s: float,
-                    while_overlapping: bool = False, any_direction: np.ndarray | None = None) -> np.ndarray:
+                    while_overlapping: bool = False, any_direction: np.ndarray | None = None,
+                    start: np.ndarray | None = None) -> np.ndarray:
     """bool [C]: whether robot path c [C, T+1, 5] has an at-fault contact onset with any partner
     [P, T+1, 2] (NaN = unknown at that step; reach_m [P] or [P, T+1] = robot + partner radius, per step where
     it grows, as for the safety filter's agents of unknown velocity). An overlap already
@@ -55,7 +56,11 @@ def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray
     ``while_overlapping``: stricter, for the safety filter: every step inside the reach counts, not only
     the onsets, so the robot may not keep moving towards an agent it is already (nearly) touching.
     ``any_direction`` (bool [P]): partners whose motion is unknown (the safety filter's stand-ins for a
-    just-seen agent); any overlap while the robot moves counts, whichever way it moves."""
+    just-seen agent); any overlap while the robot moves counts, whichever way it moves.
+    ``start`` (state [5]): where the robot was one step before ``paths[:, 0]`` (the safety filter's
+    present). Given, step 0's velocity is its displacement from there, as the world takes it at every
+    onset (``testbed.world.physics``); without it, step 0 has no step behind it and its velocity is
+    v along the heading."""
     partners = np.asarray(partners, float)
     if partners.size == 0:
         return np.zeros(len(paths), bool)
@@ -63,11 +68,14 @@ def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray
     d = np.linalg.norm(rel, axis=-1)
     reach = np.asarray(reach_m, float)
     overlap = np.isfinite(d) & (d < (reach[None, :, None] if reach.ndim == 1 else reach[None]))
-    before = np.concatenate([np.zeros(overlap.shape[:2] + (1,), bool), overlap[..., :-1]], axis=-1)
-    onset = overlap if while_overlapping else overlap & ~before
+    overlap_before = np.concatenate([np.zeros(overlap.shape[:2] + (1,), bool), overlap[..., :-1]], axis=-1)
+    onset = overlap if while_overlapping else overlap & ~overlap_before
     vel = np.empty(paths.shape[:2] + (2,))
     vel[:, 1:] = np.diff(paths[:, :, :2], axis=1) / dt_s
-    vel[:, 0] = paths[:, 0, 3:4] * np.stack([np.cos(paths[:, 0, 2]), np.sin(paths[:, 0, 2])], axis=1)
+    if start is None:
+        vel[:, 0] = paths[:, 0, 3:4] * np.stack([np.cos(paths[:, 0, 2]), np.sin(paths[:, 0, 2])], axis=1)
+    else:
+        vel[:, 0] = (paths[:, 0, :2] - np.asarray(start, float)[:2]) / dt_s
     towards = np.einsum("ctd,cptd->cpt", vel, np.nan_to_num(rel)) > 0
     if any_direction is not None:
         towards |= np.asarray(any_direction, bool)[None, :, None]

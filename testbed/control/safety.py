@@ -232,7 +232,8 @@ class SafetyFilter:
         w_cmd = np.array([[mw] * steps for _, _, mw in moves])
         def at_fault(v_seq: np.ndarray, w_seq: np.ndarray) -> np.ndarray:  # the present (step 0) cannot be changed
             paths = rollout(robot, v_seq, w_seq, limits, dt_s)[:, 1:]
-            return at_fault_onsets(paths, partners[:, 1:], reach[:, 1:], dt_s, while_overlapping=True, any_direction=unknown)
+            return at_fault_onsets(paths, partners[:, 1:], reach[:, 1:], dt_s, while_overlapping=True,
+                                   any_direction=unknown, start=robot)
 
         if not at_fault(v_cmd[:1], w_cmd[:1])[0]:
             return command, ""

@@ -139,3 +139,25 @@ def test_obstacle_contact_ends_when_backing_out(scripted_world, make_mask_scene)
     on2, end2, _ = run(world, -1.0, steps=20)
     assert len(on1) == 1 and end1 == [] and on2 == [] and len(end2) == 1
     assert end2[0].kind == "obstacle" and end2[0].at_fault
+
+
+@pytest.mark.parametrize("side", [-1.0, 1.0])
+@pytest.mark.parametrize("off_square_rad", [-0.05, 0.05])
+def test_the_filters_at_fault_test_agrees_with_the_world_on_a_turning_first_step(scripted_world, walker, snappy, side, off_square_rad):
+    # From rest, turning at 2 rad/s: the step's chord points 0.1 rad left, its end heading 0.2 rad. A standing
+    # walker nearly square to the chord is towards the robot by one and away by the other for half of these
+    # bearings; the world takes the chord (the step's displacement), so must the safety filter's roll-out.
+    from testbed.control.rollout import at_fault_onsets, rollout
+
+    dt, v, w = 0.1, 2.0, 2.0
+    start = np.array([5.0, 10.0, 0.0, 0.0, 0.0])
+    path = rollout(start, [[v]], [[w]], snappy, dt)[:, 1:]
+    bearing = w * dt / 2 + side * (math.pi / 2 + off_square_rad)
+    spot = path[0, 0, :2] + 0.58 * np.array([math.cos(bearing), math.sin(bearing)])
+    assert np.linalg.norm(spot - start[:2]) > 0.6  # no overlap before the step
+    world = scripted_world([walker(tuple(spot))], robot_start=tuple(start[:3]), duration_s=1.0, robot=snappy)
+    onsets, _, _ = run(world, v, w, steps=1)
+    assert len(onsets) == 1
+    filt = at_fault_onsets(path, spot[None, None], np.array([0.6]), dt, while_overlapping=True, start=start)
+    assert onsets[0].at_fault == (off_square_rad < 0)  # cos(±(π/2 + off)) > 0
+    assert filt[0] == onsets[0].at_fault
