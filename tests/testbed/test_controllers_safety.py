@@ -50,7 +50,7 @@ def test_sampling_reaches_the_goal_in_an_empty_scene():
     assert res.reached_goal(0.25)
     assert res.times[-1] < 20.0  # ~15.1 m at <= 1 m/s reference speed
     assert ctrl.episode_stats().fallback_steps == 0 and ctrl.episode_stats().infeasible_steps == 0
-    assert np.percentile(ctrl.stats["step_ms"], 50) < 50.0  # loose: shared CI machines
+    assert len(ctrl.stats["step_ms"]) == len(res.times)  # every step timed (speed: `testbed bench --mpc`, sampling rows)
 
 
 def test_sampling_stops_for_a_static_agent_in_its_path():
