@@ -120,13 +120,16 @@ def _run(mask: np.ndarray, k: int) -> tuple[int, int]:
     return lo, hi
 
 
-def _first_clear(start: np.ndarray, steps: int, partner: np.ndarray, reach: float, limits: RobotLimits, dt_s: float) -> str:
-    """The first evasive manoeuvre from ``start`` with no at-fault onset against ``partner`` [steps+1, 2], or ''."""
+def _first_clear(robot: np.ndarray, k: int, steps: int, partner: np.ndarray, reach: float, limits: RobotLimits,
+                 dt_s: float) -> str:
+    """The first evasive manoeuvre from the recorded state ``robot[k]`` with no at-fault onset against ``partner``
+    [steps+1, 2], or ''. Step 0 is the record's own step, its velocity the displacement from ``robot[k-1]``."""
+    start = robot[k]
     moves = evasive_manoeuvres(limits, float(start[3]))
     v_cmd = np.repeat([[m[1]] for m in moves], max(steps, 1), axis=1)
     w_cmd = np.repeat([[m[2]] for m in moves], max(steps, 1), axis=1)
     paths = rollout(start, v_cmd, w_cmd, limits, dt_s)[:, : steps + 1]
-    hit = at_fault_onsets(paths, partner[None], np.array([reach]), dt_s)
+    hit = at_fault_onsets(paths, partner[None], np.array([reach]), dt_s, start=robot[k - 1] if k > 0 else None)
     return next((m[0] for m, h in zip(moves, hit) if not h), "")
 
 
@@ -148,10 +151,10 @@ def _classify(rec: EpisodeRecord, c: Contact, arr: dict[str, np.ndarray], limits
     reach = rec.robot_radius_m + float(arr["agent_radius_m"][j])
     k1 = max(k0, kc - int(round(1.0 / rec.dt_s)))
     speed = float(np.linalg.norm(np.diff(xy[k1 : kc + 1], axis=0), axis=1).mean() / rec.dt_s) if kc > k1 else float("nan")
-    verdict = _first_clear(robot[k0], k_end - k0, partner, reach, limits, rec.dt_s)
+    verdict = _first_clear(robot, k0, k_end - k0, partner, reach, limits, rec.dt_s)
     last = foreseen = float("nan")
     if verdict:
-        k = next(k for k in range(kc, k0 - 1, -1) if _first_clear(robot[k], k_end - k, xy[k : k_end + 1], reach, limits, rec.dt_s))
+        k = next(k for k in range(kc, k0 - 1, -1) if _first_clear(robot, k, k_end - k, xy[k : k_end + 1], reach, limits, rec.dt_s))
         last = float(times[k])
         foreseen = _foreseen_s(arr, c.agent_id, robot, k0, k, kc, reach, rec.dt_s)
     return ContactForensics(c, bool(verdict), verdict, float(times[k0]), float(np.linalg.norm(xy[k0] - robot[k0, :2])),
