@@ -78,3 +78,20 @@ def test_rollout_matches_the_world_robot_model():
             v, w, _ = clip_command(lim, s, v_cmd[c, k], w_cmd[c, k], dt)
             s = step_unicycle(s, v, w, dt)
             np.testing.assert_allclose(paths[c, k + 1], s.as_array(), atol=1e-9)
+
+
+@pytest.mark.parametrize("side", [-1.0, 1.0])
+def test_a_contact_is_never_avoidable_from_its_own_step(side):
+    # The recorded step into the contact turns at 2 rad/s: the partner sits 0.05 rad off square to that step's
+    # displacement, on its side (at fault, as the world takes it) but behind square to the end heading. From the contact
+    # step itself no manoeuvre can undo the onset; the forensics must say so (they took the end heading, once).
+    from testbed.runs.forensics import _first_clear
+
+    lim, dt = RobotLimits(accel_max_mps2=100.0, alpha_max_radps2=100.0, v_max_mps=3.0, omega_max_radps=3.0), 0.1
+    robot = rollout(np.array([5.0, 10.0, 0.0, 0.0, 0.0]), [[2.0]], [[2.0 * side]], lim, dt)[0]
+    chord = side * 0.1
+    bearing = chord - side * (np.pi / 2 - 0.05)  # outside the turn, just ahead of square to the displacement
+    partner = robot[1, :2] + 0.58 * np.array([np.cos(bearing), np.sin(bearing)])
+    assert np.dot(robot[1, :2] - robot[0, :2], partner - robot[1, :2]) > 0  # at fault by the world's rule
+    assert np.dot([np.cos(robot[1, 2]), np.sin(robot[1, 2])], partner - robot[1, :2]) < 0  # not by the end heading
+    assert _first_clear(robot, 1, 0, partner[None], 0.6, lim, dt) == ""
