@@ -20,7 +20,7 @@ from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, HORIZON_STEPS, ho
 
 __all__ = ["FORECAST_DT_S", "HISTORY_STEPS", "HORIZON_STEPS", "Forecaster", "ForecasterError", "LoggedFutureForecaster",
            "Prediction", "SceneContext", "SceneFreeForecaster", "ClassAwareForecaster", "HasCheckpointId", "at_forecast_steps", "safe_predict",
-           "validate_prediction"]
+           "declared_horizon_steps", "validate_prediction"]
 
 
 @dataclass(frozen=True)
@@ -116,6 +116,15 @@ class ForecasterError(RuntimeError):
     """A forecaster raised or returned an invalid prediction; the message names it."""
 
 
+def declared_horizon_steps(name: str, dt_s: float) -> int:
+    """Steps over the 4.8 s horizon at a forecaster's declared step ``dt_s``; ForecasterError naming it and the
+    value when ``dt_s`` does not divide the 0.4 s forecasting step."""
+    try:
+        return horizon_steps_at(dt_s)
+    except ValueError as exc:
+        raise ForecasterError(f"forecaster {name!r}: future_dt_s = {dt_s}: {exc}") from exc
+
+
 def validate_prediction(pred: Any, num_agents: int, name: str, k: int | None = None,
                         dt_s: float = FORECAST_DT_S) -> Prediction:
     """Check a forecaster's output against the contract (steps of ``dt_s``, 0.4 s unless an oracle declares a
@@ -124,10 +133,7 @@ def validate_prediction(pred: Any, num_agents: int, name: str, k: int | None = N
         raise ForecasterError(f"forecaster {name!r} returned {type(pred).__name__}, expected forecaster.api.Prediction")
     traj = np.asarray(pred.trajectories)
     prob = np.asarray(pred.probabilities)
-    try:
-        steps = horizon_steps_at(dt_s)
-    except ValueError as exc:
-        raise ForecasterError(f"forecaster {name!r}: future_dt_s = {dt_s}: {exc}") from exc
+    steps = declared_horizon_steps(name, dt_s)
     if traj.ndim != 4 or traj.shape[0] != num_agents or traj.shape[2:] != (steps, 2):
         raise ForecasterError(
             f"forecaster {name!r}: trajectories have shape {traj.shape}, expected [{num_agents}, K, {steps}, 2]"

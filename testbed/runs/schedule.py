@@ -14,8 +14,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from forecaster.api import Forecaster, ForecasterError, LoggedFutureForecaster, SceneContext, at_forecast_steps, safe_predict
-from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS, horizon_steps_at
+from forecaster.api import (Forecaster, LoggedFutureForecaster, SceneContext, at_forecast_steps, declared_horizon_steps,
+                            safe_predict)
+from forecaster.constants import FORECAST_DT_S, HISTORY_STEPS
 from testbed.control.base import Forecast
 
 LATENCY_MODES = ("none", "measured", "fixed")
@@ -53,11 +54,7 @@ def _logged_future(world, ids: np.ndarray, forecaster: Forecaster | None) -> np.
     if not isinstance(forecaster, LoggedFutureForecaster):
         return None
     dt = forecaster.future_dt_s
-    try:
-        steps = horizon_steps_at(dt)
-    except ValueError as exc:
-        raise ForecasterError(f"forecaster {forecaster.name!r}: future_dt_s = {dt}: {exc}") from exc
-    return world.logged_future(ids, steps=steps, dt_s=dt)
+    return world.logged_future(ids, steps=declared_horizon_steps(forecaster.name, dt), dt_s=dt)
 
 
 def forecast_agents(world, forecaster: Forecaster, ctx: SceneContext | None, radius_m: float, max_agents: int,

@@ -47,3 +47,16 @@ def test_every_registered_forecaster_has_a_checkpoint_id():
 def test_only_the_oracles_declare_they_use_the_logged_future():
     declared = {n for n in available_forecasters() if isinstance(plugins.forecaster(n), LoggedFutureForecaster)}
     assert declared == {"oracle", "oracle-dense"}
+
+
+def test_an_oracle_whose_step_does_not_divide_0_4_s_fails_in_the_loop_naming_it():
+    from forecaster.api import ForecasterError
+    from forecaster.models.baselines import DenseOracle
+    from testbed.control.straight import StraightController
+    from testbed.runs.cases import case_record, jumping_box_case
+
+    class Odd(DenseOracle):
+        name, future_dt_s = "odd", 0.3
+
+    with pytest.raises(ForecasterError, match=r"'odd': future_dt_s = 0.3: .*does not divide the forecasting step 0.4"):
+        case_record(jumping_box_case(), StraightController(), forecaster=Odd())
