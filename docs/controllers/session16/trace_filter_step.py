@@ -5,8 +5,8 @@
 Simulates the crossing again (scenarios/sdd_crossings.py) and, at every step from T0 to T1, prints for agent ID:
 its observation slot and whether the forecast holds it, the command and the filter's answer, and for the command's
 first step: the centre distance to the agent's forecast position against the filter's reach, and the sign of
-velocity · (agent − robot) two ways, from the heading at the step's end (what ``at_fault_onsets`` takes at the first
-step it is given) and from the step's displacement (what the world's contact rule takes).
+velocity · (agent − robot) two ways, from the heading at the step's end (what the safety filter's ``at_fault_onsets``
+took at the first step until session 17) and from the step's displacement (what the world's contact rule takes).
 """
 
 from __future__ import annotations
