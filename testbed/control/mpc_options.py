@@ -70,6 +70,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "safety_max_jitter_m": _range(0.0, 5.0),
     "safety_jitter_deadband_m": _range(0.0, 5.0),
     "safety_unknown_for_s": _range(0.0, 10.0),
+    "safety_towards_margin_deg": _range(0.0, 90.0),
 }
 
 
@@ -161,6 +162,9 @@ class MPCOptions:
         safety_unknown_for_s: how long after it appears an agent without a forecast counts as moving at
             ``safety_unknown_speed_mps`` in any direction: 0.4 s (default since session 11), the forecast period, so
             until a forecast can hold it; 0.1 s: its first step only (before).
+        safety_towards_margin_deg: the filter counts the robot as moving towards an agent inside its reach while its
+            velocity is within 90° + this of the agent's direction (the world's at-fault rule is 90°: any positive
+            component). 10° since session 18, against the 90° knife-edge of an inexact forecast; 0: the world's rule.
     """
 
     horizon_steps: int = 16
@@ -207,6 +211,7 @@ class MPCOptions:
     safety_max_jitter_m: float = SafetyFilter.max_jitter_margin_m
     safety_jitter_deadband_m: float = SafetyFilter.jitter_deadband_m
     safety_unknown_for_s: float = SafetyFilter.unknown_for_s
+    safety_towards_margin_deg: float = SafetyFilter.towards_margin_deg
 
     def __post_init__(self) -> None:
         for name in ("horizon_steps", "max_agents", "max_modes", "stage_rows", "static_slots", "max_iter"):

@@ -47,7 +47,7 @@ def rollout(start: np.ndarray, v_cmd: np.ndarray, w_cmd: np.ndarray, limits: Rob
 
 def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray, dt_s: float,
                     while_overlapping: bool = False, any_direction: np.ndarray | None = None,
-                    start: np.ndarray | None = None) -> np.ndarray:
+                    start: np.ndarray | None = None, towards_margin_rad: float = 0.0) -> np.ndarray:
     """bool [C]: whether robot path c [C, T+1, 5] has an at-fault contact onset with any partner
     [P, T+1, 2] (NaN = unknown at that step; reach_m [P] or [P, T+1] = robot + partner radius, per step where
     it grows, as for the safety filter's agents of unknown velocity). An overlap already
@@ -60,7 +60,11 @@ def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray
     ``start`` (state [5]): where the robot was one step before ``paths[:, 0]`` (the safety filter's
     present). Given, step 0's velocity is its displacement from there, as the world takes it at every
     onset (``testbed.world.physics``); without it, step 0 has no step behind it and its velocity is
-    v along the heading."""
+    v along the heading.
+    ``towards_margin_rad``: stricter, for the safety filter: "towards" from this angle past square, i.e. the
+    velocity within 90° + margin of the partner's direction. 0 is the world's rule (a positive component);
+    a margin keeps the filter off the 90° knife-edge, where an error of a few centimetres in a forecast
+    partner's position flips the sign of the component."""
     partners = np.asarray(partners, float)
     if partners.size == 0:
         return np.zeros(len(paths), bool)
@@ -76,7 +80,11 @@ def at_fault_onsets(paths: np.ndarray, partners: np.ndarray, reach_m: np.ndarray
         vel[:, 0] = paths[:, 0, 3:4] * np.stack([np.cos(paths[:, 0, 2]), np.sin(paths[:, 0, 2])], axis=1)
     else:
         vel[:, 0] = (paths[:, 0, :2] - np.asarray(start, float)[:2]) / dt_s
-    towards = np.einsum("ctd,cptd->cpt", vel, np.nan_to_num(rel)) > 0
+    rel = np.nan_to_num(rel)
+    component = np.einsum("ctd,cptd->cpt", vel, rel)  # v · (partner − robot)
+    if towards_margin_rad > 0:  # cos(angle) > −sin(margin)
+        component += np.sin(towards_margin_rad) * np.linalg.norm(vel, axis=-1)[:, None] * np.linalg.norm(rel, axis=-1)
+    towards = component > 0
     if any_direction is not None:
         towards |= np.asarray(any_direction, bool)[None, :, None]
     moving = (np.abs(paths[:, :, 3]) > AT_FAULT_SPEED_MPS)[:, None, :]

@@ -132,6 +132,7 @@ class SafetyFilter:
     max_jitter_margin_m: float = 1.0
     jitter_deadband_m: float = 0.3
     unknown_for_s: float = FORECAST_DT_S
+    towards_margin_deg: float = 10.0
     enabled: bool = True
 
     def partners(self, observation: ControlObservation, forecast: Forecast, dt_s: float,
@@ -202,7 +203,7 @@ class SafetyFilter:
         o = options
         return cls(o.safety_probability_floor, o.safety_horizon_s, unknown_speed_mps=o.safety_unknown_speed_mps,
                    max_jitter_margin_m=o.safety_max_jitter_m, jitter_deadband_m=o.safety_jitter_deadband_m,
-                   unknown_for_s=o.safety_unknown_for_s,
+                   unknown_for_s=o.safety_unknown_for_s, towards_margin_deg=o.safety_towards_margin_deg,
                    enabled=o.safety_filter)
 
     def tracker(self) -> AgentTracker:
@@ -233,7 +234,8 @@ class SafetyFilter:
         def at_fault(v_seq: np.ndarray, w_seq: np.ndarray) -> np.ndarray:  # the present (step 0) cannot be changed
             paths = rollout(robot, v_seq, w_seq, limits, dt_s)[:, 1:]
             return at_fault_onsets(paths, partners[:, 1:], reach[:, 1:], dt_s, while_overlapping=True,
-                                   any_direction=unknown, start=robot)
+                                   any_direction=unknown, start=robot,
+                                   towards_margin_rad=np.deg2rad(self.towards_margin_deg))
 
         if not at_fault(v_cmd[:1], w_cmd[:1])[0]:
             return command, ""

@@ -86,6 +86,7 @@ class SamplingOptions:
     safety_max_jitter_m: float = _MPC.safety_max_jitter_m
     safety_jitter_deadband_m: float = _MPC.safety_jitter_deadband_m
     safety_unknown_for_s: float = _MPC.safety_unknown_for_s
+    safety_towards_margin_deg: float = _MPC.safety_towards_margin_deg
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -100,6 +101,7 @@ class SamplingOptions:
             "safety_probability_floor": (0.0, 1.0, False), "safety_horizon_s": (0.1, 10.0, False),
             "safety_unknown_speed_mps": (0.0, 20.0, False), "safety_max_jitter_m": (0.0, 5.0, False),
             "safety_jitter_deadband_m": (0.0, 5.0, False), "safety_unknown_for_s": (0.0, 10.0, False),
+            "safety_towards_margin_deg": (0.0, 90.0, False),
             "stuck_s": (0.1, inf, True),
         })  # fmt: skip
         if self.samples < self.lattice_speeds * self.lattice_turns + 1:

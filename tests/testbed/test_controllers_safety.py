@@ -240,3 +240,53 @@ def test_safety_filter_keeps_its_jitter_further_from_a_jittering_agent():
     assert SafetyFilter(max_jitter_margin_m=0.2).filter((1.0, 0.0), obs, fc, lim, 0.1, jitter_m=np.array([1.0]))[1] == ""
     # a deadband at the usual box wobble: 0.7 m of jitter still counts 0.4 m, a walker's 0.2 m nothing
     np.testing.assert_allclose(SafetyFilter(jitter_deadband_m=0.3).jitter_margin(np.array([0.7, 0.2, np.nan])), [0.4, 0.0, 0.0])
+
+
+def test_at_fault_onsets_counts_towards_from_the_margin_past_square():
+    """The world's rule is a positive velocity component towards the partner (90°); the filter's margin counts
+    up to 90° + margin, so a partner 5° past square is "towards" with a 10° margin and 15° past is not."""
+    from testbed.control.rollout import at_fault_onsets
+
+    start, path = np.zeros(5), np.array([[[0.1, 0.0, 0.0, 1.0, 0.0]]])  # one step along +x at 1 m/s
+    for past_square_deg, towards_with_margin in ((5.0, True), (15.0, False)):
+        a = np.deg2rad(90.0 + past_square_deg)
+        partner = (path[0, 0, :2] + 0.5 * np.array([np.cos(a), np.sin(a)]))[None, None]  # [P, T+1, 2], inside reach
+        reach = np.array([0.6])
+        assert not at_fault_onsets(path, partner, reach, 0.1, start=start)[0]
+        assert at_fault_onsets(path, partner, reach, 0.1, start=start,
+                               towards_margin_rad=np.deg2rad(10.0))[0] == towards_with_margin
+
+
+def test_the_filters_angle_margin_keeps_a_robot_off_the_knife_edge_of_an_inexact_forecast():
+    """quad_2_001 / 105 (p2t, session 17): the filter let the robot slide past a pedestrian that its forecast put
+    just past square (≈ 97°); the real one was a few degrees nearer and touched the robot while it moved towards
+    it. Here the forecast holds a pedestrian standing 0.6 m away at 95° to the robot's motion (inside the filter's
+    reach); the real one is at 85°, 0.62 m away, and steps towards the robot's line at 0.4 m/s. Under the world's
+    90° rule the filter lets the robot slide on, into an at-fault contact with the real one; with its 10° margin
+    it sends a manoeuvre that turns away, clear of both."""
+    from testbed.control.base import Forecast
+    from testbed.control.rollout import at_fault_onsets, rollout
+    from testbed.control.safety import SafetyFilter
+    from testbed.scenario.spec import RobotLimits
+
+    lim, robot, tau = RobotLimits(), np.array([0.0, 0.0, 0.0, 0.3, 0.0]), 0.1 * np.arange(21)
+
+    def at(bearing_deg: float, distance_m: float) -> np.ndarray:
+        return distance_m * np.array([np.cos(np.deg2rad(bearing_deg)), np.sin(np.deg2rad(bearing_deg))])
+
+    told = np.tile(at(95.0, 0.6), (13, 1))
+    real = at(85.0, 0.62)[None] + tau[:, None] * np.array([0.0, -0.4])
+    fc = Forecast(told[None, None], np.ones((1, 1)), np.array([0.3]), np.ones(1, bool))
+    obs = _observe(3.0, robot, told[:1], [[0.0, 0.0]], [4], radius=0.3)
+
+    def at_fault_with_the_real_one(command: tuple[float, float]) -> bool:  # the world's rule, 2 s of the command
+        path = rollout(robot, [[command[0]] * 20], [[command[1]] * 20], lim, 0.1)[:, 1:]
+        return bool(at_fault_onsets(path, real[None, 1:], np.array([0.3 + 0.3]), 0.1, start=robot)[0])
+
+    slide = (0.3, 0.0)
+    assert SafetyFilter(towards_margin_deg=0.0).filter(slide, obs, fc, lim, 0.1) == (slide, "")
+    assert at_fault_with_the_real_one(slide)
+    assert SafetyFilter().towards_margin_deg == 10.0
+    sent, why = SafetyFilter().filter(slide, obs, fc, lim, 0.1)
+    assert why and "none clear" not in why and sent[1] < 0  # turning away from it (it is on the left)
+    assert not at_fault_with_the_real_one(sent)
