@@ -12,7 +12,8 @@ between two of them, tests/testbed/test_controllers_safety.py):
 1. roll the robot out (``testbed.control.rollout``, the world's model) over ``horizon_s``: the
    command for one step, then braking at the limit with the command's turn rate held;
 2. if that roll-out is at fault with any such mode at any step (discs, with a margin, overlapping
-   while the robot moves towards the partner faster than 0.1 m/s), try the evasive manoeuvres of
+   while the robot moves towards the partner faster than 0.1 m/s; "towards" from ``towards_margin_deg``
+   past square, since a forecast partner's bearing is a few degrees off), try the evasive manoeuvres of
    the contact forensics (brake / hold speed / full speed × turn rates), braking ones first, and send
    the first that stays clear; if none does, brake with the command's turn rate (the least speed at
    any contact).
@@ -101,7 +102,9 @@ class AgentTracker:
 class SafetyFilter:
     """Attributes: probability_floor (modes below it are ignored; each agent's most likely mode never is),
     horizon_s (roll-out length), margin_m (added to the disc radii), unknown_for_s (how long after it appears an
-    agent's velocity counts as unknown: the controller's ``AgentTracker`` rule), enabled.
+    agent's velocity counts as unknown: the controller's ``AgentTracker`` rule), towards_margin_deg (the robot
+    counts as moving towards a partner while its velocity is within 90° + this of the partner's direction; the
+    world's rule is 90°), enabled.
 
     ``probability_floor`` is 0 by default: every forecast mode is checked. A floor treats forecasters
     unequally: ``cv-noise``'s 20 equal modes are all "the most likely" and were all checked at 0.1,

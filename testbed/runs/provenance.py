@@ -69,14 +69,24 @@ def facts(data: str | Path | None = None, argv: list[str] | None = None) -> dict
 
 
 def record_run(run_dir: str | Path, scenario_files: list[str], data: str | Path | None = None) -> dict:
-    """Write ``provenance.json`` for a run about to start (the latest run command wins)."""
+    """Write ``provenance.json`` for a run about to start. Its fields are this run's; the runs that wrote the
+    folder before it (a staged run: one forecaster set after another, or a resumed one) are kept, oldest first,
+    under ``earlier`` (command, date, commit), so a report names every command its records came from."""
     from testbed.scenario.loader import file_hash
 
-    info = {**facts(data), "scenario_files": [[str(p), file_hash(p)] for p in scenario_files]}
     run_dir = Path(run_dir)
+    path = run_dir / PROVENANCE_FILE
+    earlier = run_stages(json.loads(path.read_text()) if path.is_file() else {})
+    info = {**facts(data), "scenario_files": [[str(p), file_hash(p)] for p in scenario_files], "earlier": earlier}
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / PROVENANCE_FILE).write_text(json.dumps(info, indent=2) + "\n")
+    path.write_text(json.dumps(info, indent=2) + "\n")
     return info
+
+
+def run_stages(provenance: dict) -> list[dict]:
+    """Every run that wrote a folder, oldest first: {command, date, commit} of ``earlier`` and of the latest."""
+    latest = [{k: provenance.get(k) for k in ("command", "date", "commit")}] if provenance else []
+    return [*provenance.get("earlier", []), *latest]
 
 
 def describe(run_dir: str | Path, summary: dict, data: str | Path | None = None) -> dict:
@@ -86,6 +96,7 @@ def describe(run_dir: str | Path, summary: dict, data: str | Path | None = None)
     run = json.loads(path.read_text()) if path.is_file() else {}
     files = run.get("scenario_files") or summary.get("scenario_files") or []
     return {"run_command": run.get("command"), "run_date": run.get("date"), "run_commit": run.get("commit"),
+            "run_stages": run_stages(run),
             "scenario_files": [f"{f[0]} (sha {str(f[1])[:12]})" if isinstance(f, (list, tuple)) else str(f) for f in files],
             "loopcast_version": run.get("loopcast_version") or summary.get("loopcast_version"),
             "data_root": run.get("data_root"), "data_digest": run.get("data_digest"), "machine": run.get("machine"),
@@ -100,6 +111,9 @@ def header_md(run_dir: str | Path, summary: dict, data: str | Path | None = None
     lines = [f"# loopcast run report: {Path(run_dir).name}", "",
              f"- scenario files: {', '.join(d['scenario_files']) or '–'}",
              f"- run command: `{d['run_command']}`" if d["run_command"] else f"- run command: {unknown}",
+             *([f"- this folder was written by {len(d['run_stages'])} runs, oldest first:"]
+               + [f"  - `{st['command']}` ({st['date']}, commit {st['commit'] or '–'})" for st in d["run_stages"]]
+               if len(d["run_stages"]) > 1 else []),
              f"- run date: {d['run_date'] or unknown}; loopcast {d['loopcast_version']} commit {d['run_commit'] or '–'}",
              f"- data root: {d['data_root'] or '–'} (digest {d['data_digest'] or '–'})",
              f"- machine: {d['machine'] or unknown}",
