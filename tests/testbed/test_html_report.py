@@ -111,21 +111,23 @@ def test_provenance_in_summaries(run_dir):
 
 
 def test_a_staged_run_folder_names_every_command_that_wrote_it(tmp_path, monkeypatch):
-    """The headline runs in stages into one folder (one forecaster set, then another); its report must name
+    """The headline runs in stages into one folder (one forecaster set, then another); its reports must name
     every stage's command, not only the last one's."""
     from testbed.runs.provenance import header_md, record_run
 
-    stages = [["testbed", "run", str(SCENARIO), "--forecaster", "oracle"], ["testbed", "run", str(SCENARIO), "--forecaster", "p2t"]]
-    for argv in stages:
-        monkeypatch.setattr("sys.argv", argv)
-        record_run(tmp_path, [str(SCENARIO)])
+    stages = [("static",), ("cv",)]
+    for forecasters in stages:
+        monkeypatch.setattr("sys.argv", ["testbed", "run", str(SCENARIO), "--forecaster", *forecasters])
+        run_sweep_files([str(SCENARIO)], RunOptions(forecasters=forecasters, episodes=1, out=str(tmp_path), progress=False,
+                                                    print_table=False, videos=0))
     prov = json.loads((tmp_path / "provenance.json").read_text())
-    assert prov["command"].endswith("--forecaster p2t") and [e["command"] for e in prov["earlier"]] == [
-        f"testbed run {SCENARIO} --forecaster oracle"]
-    md = header_md(tmp_path, {})
+    assert prov["command"].endswith("--forecaster cv") and [e["command"] for e in prov["earlier"]] == [
+        f"testbed run {SCENARIO} --forecaster static"]
+    md = (tmp_path / "summary.md").read_text()
     assert "written by 2 runs, oldest first" in md
-    assert md.index("--forecaster oracle`") < md.index("--forecaster p2t` (")
-    monkeypatch.setattr("sys.argv", stages[0])
+    assert md.index("--forecaster static`") < md.index("--forecaster cv` (")
+    html = (tmp_path / "index.html").read_text()
+    assert "2 runs, oldest first:" in html and html.index("--forecaster static (") < html.index("--forecaster cv (")
     fresh = tmp_path / "fresh"
     record_run(fresh, [str(SCENARIO)])
     assert "written by" not in header_md(fresh, {})  # one run: the run command line says it all
