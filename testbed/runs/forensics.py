@@ -66,7 +66,7 @@ from testbed.world.contacts import Contact
 POST_CONTACT_S = 2.0  # a manoeuvre must stay clear until this long after the recorded contact
 _FILTER = SafetyFilter()  # rule 5 counts a mode within the default filter's reach of a forecast sample as touching
 
-__all__ = ["ContactForensics", "POST_CONTACT_S", "classify_contacts"]
+__all__ = ["ContactForensics", "POST_CONTACT_S", "classify_contacts", "robot_limits"]
 
 
 @dataclass(frozen=True)
@@ -104,7 +104,8 @@ class ContactForensics:
         return bool(np.isfinite(self.foreseen_s))
 
 
-def _limits(rec: EpisodeRecord) -> RobotLimits:
+def robot_limits(rec: EpisodeRecord) -> RobotLimits:
+    """The robot limits the episode ran with (its scenario's), or the defaults with the recorded radius."""
     robot = (rec.meta.get("scenario") or {}).get("robot")
     return RobotLimits(**robot) if robot else RobotLimits(radius_m=rec.robot_radius_m)
 
@@ -192,5 +193,5 @@ def classify_contacts(rec: EpisodeRecord) -> list[ContactForensics]:
     at_fault = [c for c in rec.contacts if c.kind == "agent" and c.at_fault]
     if not at_fault:
         return []
-    arr, limits = load_arrays(rec), _limits(rec)
+    arr, limits = load_arrays(rec), robot_limits(rec)
     return [_classify(rec, c, arr, limits) for c in at_fault]

@@ -399,3 +399,18 @@ def unforeseen_at_fault(rec: EpisodeRecord) -> float:
     """1 if an avoidable at-fault contact was not shown by the recorded modes of the forecast held at the last
     chance: the forecast's failure (forensics rule 5)."""
     return _any(_count(rec, lambda f: f.avoidable and not f.foreseen))
+
+
+# ---------------------------------------------------------------- timeout forensics (testbed/runs/arrival.py)
+@metric("avoidable_timeout", "avoidable timeout", rate=True, higher_is_better=False)
+def avoidable_timeout(rec: EpisodeRecord) -> float:
+    """1 if the robot timed out where a wait-and-go robot on the straight start-goal line, within the same limits and
+    knowing the logged crowd, would have arrived with no contact while moving (testbed.runs.arrival)."""
+    if not timeout(rec):
+        return 0.0
+    from testbed.runs.arrival import line_arrival
+
+    try:
+        return float(line_arrival(rec).arrives)
+    except FileNotFoundError:  # a record written before agents were recorded
+        return float("nan")
