@@ -1,7 +1,7 @@
 """Which timeouts could a robot have avoided? Per forecaster: the timeouts, and how many of them a wait-and-go robot on
 the straight start-goal line would have turned into arrivals (testbed/runs/arrival.py), judged three ways: within the
 robot's limits (the report's ``avoidable_timeout``), and at a controller's own cruise speed, without and with its
-clearance. ``--list`` prints each timeout: how far from the goal it ended and when the line robot arrives.
+clearance, and with that clearance also kept at rest (no agent may run into the waiting robot). ``--list`` prints each timeout: how far from the goal it ended and when the line robot arrives.
 
     python docs/controllers/timeouts.py RUN [--speed 1.0] [--clearance 0.2] [--forecaster oracle] [--list]
 
@@ -46,6 +46,8 @@ def main() -> None:
         c["avoidable (limits)"] += limits.arrives
         c[f"at {args.speed:g} m/s"] += cruise.arrives
         c[f"at {args.speed:g} m/s, {args.clearance:g} m clear"] += careful.arrives
+        c[f"at {args.speed:g} m/s, {args.clearance:g} m clear, untouched at rest"] += line_arrival(
+            rec, speed_mps=args.speed, clearance_m=args.clearance, touch_at_rest=False).arrives
         if args.list:
             end = float(np.linalg.norm(rec.robot_array()[-1, :2] - np.asarray(rec.goal)))
             print(f"{fc:12s} {rec.meta['scenario']['name']:28s} duration {rec.duration_s:4.1f} s, ended {end:4.1f} m "

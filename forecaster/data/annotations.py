@@ -6,6 +6,8 @@ An agent's position is the box centre (pixels). Boxes with ``lost`` = 1 are drop
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -155,8 +157,11 @@ class ResampledTracks:
 
 
 def resample(ann: RawAnnotations, dt_s: float, t_start_s: float = 0.0, t_end_s: float | None = None,
-             max_gap_s: float = 1.0) -> ResampledTracks:
-    """Linearly interpolate every track onto a ``dt_s`` grid; gaps longer than ``max_gap_s`` stay NaN."""
+             max_gap_s: float = 1.0, max_gap_speed_px_s: float = math.inf) -> ResampledTracks:
+    """Linearly interpolate every track onto a ``dt_s`` grid. A gap (frames dropped as lost) longer than
+    ``max_gap_s``, or one the straight bridge would cross faster than ``max_gap_speed_px_s``, stays NaN: the
+    annotation tool sometimes moves a lost box across the image (gates_4's biker 34: 0.73 s lost, reappearing
+    44 m away), and bridging that gap would replay a phantom at 60 m/s."""
     if dt_s <= 0:
         raise ValueError(f"dt_s must be positive, got {dt_s}")
     t_all = ann.frame / RAW_FPS
@@ -177,7 +182,9 @@ def resample(ann: RawAnnotations, dt_s: float, t_start_s: float = 0.0, t_end_s: 
         out[a, inside, 1] = np.interp(tq, tt, xy[:, 1])
         if e - s > 1:
             idx = np.clip(np.searchsorted(tt, tq), 1, e - s - 1)
-            gap = (tt[idx] - tt[idx - 1]) > max_gap_s
+            span = tt[idx] - tt[idx - 1]
+            jump = np.linalg.norm(xy[idx] - xy[idx - 1], axis=1)
+            gap = (span > max_gap_s) | (jump > max_gap_speed_px_s * span)
             sub = out[a, inside]
             sub[gap] = np.nan
             out[a, inside] = sub

@@ -21,7 +21,8 @@ of the last speed and held for the step, so the robot advances ``v × dt``. Spee
 multiples of ``dv × dt``, and the reachable (position, speed) states are propagated exactly, step by step; a moving
 state is dropped where the robot's disc overlaps an agent's at the step's end (the world's contact test).
 ``speed_mps`` and ``clearance_m`` ask the same question of a slower or more careful robot (a controller's own
-cruise speed and margin).
+cruise speed and margin), ``touch_at_rest=False`` of one that must not be touched even at rest (a robot that
+stands in a cycle lane is not at fault when a biker hits it, but a controller may still get out of the way).
 
 Data it relies on. The record keeps the agents within 20 m of the actual robot and 5 m of the start-goal line; a
 robot on the line meets only agents within a metre or so of it, so these are complete unless the actual robot
@@ -72,10 +73,11 @@ def turn_time_s(angle_rad: float, limits: RobotLimits) -> float:
 
 
 def line_arrival(rec: EpisodeRecord, limits: RobotLimits | None = None, clearance_m: float = 0.0,
-                 speed_mps: float | None = None) -> LineArrival:
+                 speed_mps: float | None = None, touch_at_rest: bool = True) -> LineArrival:
     """The earliest arrival of a wait-and-go robot on the straight start-goal line that never comes within
-    ``clearance_m`` (surface to surface) of a recorded agent while it moves, at most at ``speed_mps`` (default: the
-    robot's v_max), with the speed profile that achieves it."""
+    ``clearance_m`` (surface to surface) of a recorded agent while it moves (nor at rest, with
+    ``touch_at_rest=False``), at most at ``speed_mps`` (default: the robot's v_max), with the speed profile that
+    achieves it."""
     limits = limits or robot_limits(rec)
     dt = float(rec.dt_s)
     times = np.asarray(rec.times_s, float)
@@ -97,7 +99,7 @@ def line_arrival(rec: EpisodeRecord, limits: RobotLimits | None = None, clearanc
     agents = np.asarray(arrays["agent_xy"], float)  # [K, J, 2], NaN where unrecorded
     reach = float(rec.robot_radius_m) + float(clearance_m) + np.asarray(arrays["agent_radius_m"], float)
     line = start[:2] + np.minimum(np.arange(n_cells) * cell, need)[:, None] * direction
-    moving = np.arange(levels + 1) * dv > MOVING_MPS
+    moving = (np.arange(levels + 1) * dv > MOVING_MPS) | (not touch_at_rest)
     reachable = np.zeros((levels + 1, n_cells), bool)  # [speed level, cell] after the step
     reachable[0, 0] = True
     history = []

@@ -100,6 +100,8 @@ class CrowdParams:
         history_s: log kept before the start, so histories at t=0 are full (7 × 0.4 s).
         future_s: log kept after the end, for logged futures near the time limit (12 × 0.4 s).
         max_gap_s: annotation gaps longer than this make the agent absent meanwhile.
+        max_gap_speed_mps: ... and so do gaps whose straight bridge would be faster than this (a lost box the
+            annotation tool moved across the image; faster than any class's cap, ``class_max_speed_mps``).
         social: social-force constants (Helbing & Molnár 1995).
         engage_accel_mps2: reactive agents leave their log when the robot's force on them exceeds this
             (ours: 1% of A, so leaving the log is smooth).
@@ -117,6 +119,7 @@ class CrowdParams:
     history_s: float = 2.8
     future_s: float = 4.8
     max_gap_s: float = 1.0
+    max_gap_speed_mps: float = 15.0
     social: SocialForceParams = field(default_factory=SocialForceParams)
     engage_accel_mps2: float = 0.045
     release_accel_mps2: float = 0.02
@@ -173,7 +176,7 @@ def tracks_from_annotations(ann: RawAnnotations, meters_per_pixel: float, start_
     if len(sub) == 0:
         empty = np.zeros(0)
         return AgentTracks(empty.astype(int), empty.astype(str), empty, np.zeros((0, k0 + n_steps + n_future + 1, 2)), k0, dt_s)
-    rs = resample(sub, dt_s, t0, t1 + 1e-6, params.max_gap_s)
+    rs = resample(sub, dt_s, t0, t1 + 1e-6, params.max_gap_s, params.max_gap_speed_mps / meters_per_pixel)
     pos = rs.positions_px[:, : k0 + n_steps + n_future + 1] * meters_per_pixel
     return AgentTracks(rs.track_id.astype(int), rs.label.astype(str), params.radius_of(rs.label), pos, k0, dt_s)
 

@@ -121,3 +121,16 @@ def test_annotation_errors_name_file_and_line(tmp_path):
 def test_unknown_scene_lists_known(sdd_root):
     with pytest.raises(KeyError, match="unknown scene 'mars_0'.*quad_0"):
         load_scene_assets("mars_0", sdd_root)
+
+
+def test_resample_leaves_a_gap_open_where_its_bridge_would_be_too_fast():
+    from forecaster.data.annotations import RawAnnotations
+
+    # one track: frames 0, 3 (0.1 s) and then 18 (0.5 s later): 10 px, then 100 px away
+    ann = RawAnnotations(np.array([7, 7, 7]), np.array([0, 3, 18]), np.array([[0.0, 0.0], [10.0, 0.0], [110.0, 0.0]]),
+                         np.zeros(3, bool), np.zeros(3, bool), np.array(["Biker"] * 3), None)
+    slow = resample(ann, 0.1, max_gap_speed_px_s=1000.0)  # 200 px/s across the gap: bridged
+    assert np.isfinite(slow.positions_px[0, :, 0]).all()
+    np.testing.assert_allclose(slow.positions_px[0, 3, 0], 50.0)  # 0.3 s: 10 + 0.2 s × 200 px/s
+    fast = resample(ann, 0.1, max_gap_speed_px_s=150.0)
+    assert np.isfinite(fast.positions_px[0, :2, 0]).all() and np.isnan(fast.positions_px[0, 2:6, 0]).all()

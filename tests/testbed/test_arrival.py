@@ -126,3 +126,16 @@ def test_the_wait_and_go_profile_driven_through_the_world_on_sdd_arrives_without
     assert METRICS["at_fault"](driven) == 0.0
     straight = run_episode(sc, None, _Profile((1.2,) * 400), data=str(sdd_root))  # not waiting: at fault
     assert METRICS["at_fault"](straight) == 1.0
+
+
+def test_a_robot_that_must_not_be_touched_at_rest_cannot_let_a_head_on_walker_pass_through_it():
+    walker = polyline_track(np.array([[17.0, 10.0], [-20.0, 10.0]]), 1.0)  # walks the whole line, head-on
+    rec = case_record(_line_case([walker]), _Parked())
+    free = 0.1 * _free_steps(16.0 - rec.goal_tolerance_m)
+    lenient = line_arrival(rec)
+    # it stops where they meet and is walked through at rest (1.2 m of overlap at 1 m/s), then drives on: the
+    # free-line time plus the 1.2 s, plus at most a ramp down and up (0.8 s each)
+    assert free + 1.2 - 0.1 <= lenient.arrival_s <= free + 1.2 + 1.6 + 0.1
+    assert 0.0 in lenient.speeds_mps
+    # every point of the line is walked over, so a robot that may not be touched even at rest never gets through
+    assert not line_arrival(rec, touch_at_rest=False).arrives

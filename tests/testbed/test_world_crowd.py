@@ -237,3 +237,29 @@ def test_trajnet_agent_source(sdd_root):
         seen |= set(snap.ids.tolist())
         assert set(snap.classes) <= {"Pedestrian"}
     assert len(seen) >= 3
+
+
+def test_a_lost_box_moved_across_the_image_is_not_replayed_as_a_phantom(sdd_root):
+    # gates_4's biker 34 is lost for frames 510-530 (0.7 s) while the annotation tool moves its box ~44 m, and its
+    # track ends one frame later; bridging that gap would sweep a biker across the plaza at 60 m/s through the
+    # world and the oracle's future (dev crossing gates_4_007, where the oracle's robot backed off from it)
+    from forecaster.data.annotations import load_annotations
+    from forecaster.data.scales import load_scales
+    from testbed.world.crowd import tracks_from_annotations
+
+    ann = load_annotations("gates_4", sdd_root)
+    mpp = load_scales(sdd_root)["gates_4"]
+    frames, centres, label = ann.track(34)
+    before, after = frames[frames <= 509].max(), frames[frames >= 531].min()
+    assert after - before == 22 and after == frames.max()
+    assert np.linalg.norm(centres[frames == after] - centres[frames == before]) * mpp > 40
+    tracks = tracks_from_annotations(ann, mpp, start_s=15.0, duration_s=4.0, dt_s=0.1)
+    row = int(np.flatnonzero(tracks.ids == 34)[0])
+    t = (np.arange(tracks.positions_m.shape[1]) - tracks.history_steps) * 0.1 + 15.0
+    present = np.isfinite(tracks.positions_m[row, :, 0])
+    assert present[t < before / 30.0 - 1e-6].all()
+    assert not present[(t > before / 30.0 + 0.05) & (t < after / 30.0 - 0.05)].any()
+    steps = np.linalg.norm(np.diff(tracks.positions_m[row], axis=0), axis=1)
+    assert np.nanmax(steps) / 0.1 < 15.0  # what is replayed moves like a biker
+    bridged = tracks_from_annotations(ann, mpp, 15.0, 4.0, 0.1, CrowdParams(max_gap_speed_mps=float("inf")))
+    assert np.nanmax(np.linalg.norm(np.diff(bridged.positions_m[row], axis=0), axis=1)) / 0.1 > 50.0  # the phantom
