@@ -159,7 +159,8 @@ class ResampledTracks:
 def resample(ann: RawAnnotations, dt_s: float, t_start_s: float = 0.0, t_end_s: float | None = None,
              max_gap_s: float = 1.0, max_gap_speed_px_s: float = math.inf) -> ResampledTracks:
     """Linearly interpolate every track onto a ``dt_s`` grid. A gap (frames dropped as lost) longer than
-    ``max_gap_s``, or one the straight bridge would cross faster than ``max_gap_speed_px_s``, stays NaN: the
+    ``max_gap_s``, or one the straight bridge would cross faster than ``max_gap_speed_px_s``, stays NaN (a jump
+    between two consecutive boxes is left as it is: that is the log's own motion, not a bridge of ours): the
     annotation tool sometimes moves a lost box across the image (gates_4's biker 34: 0.73 s lost, reappearing
     44 m away), and bridging that gap would replay a phantom at 60 m/s."""
     if dt_s <= 0:
@@ -184,7 +185,8 @@ def resample(ann: RawAnnotations, dt_s: float, t_start_s: float = 0.0, t_end_s: 
             idx = np.clip(np.searchsorted(tt, tq), 1, e - s - 1)
             span = tt[idx] - tt[idx - 1]
             jump = np.linalg.norm(xy[idx] - xy[idx - 1], axis=1)
-            gap = (span > max_gap_s) | (jump > max_gap_speed_px_s * span)
+            bridged = span > 1.5 / RAW_FPS  # boxes dropped in between (consecutive boxes are the log's own motion)
+            gap = (span > max_gap_s) | (bridged & (jump > max_gap_speed_px_s * span))
             sub = out[a, inside]
             sub[gap] = np.nan
             out[a, inside] = sub
