@@ -221,10 +221,10 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_audit(args: argparse.Namespace) -> int:
-    from testbed.runs.audit import audit_run
+    from testbed.runs.audit import audit_run, audit_timeouts
 
-    out = audit_run(args.run_dir, args.forecaster)
-    for c in out.pop("contacts"):
+    out = audit_timeouts(args.run_dir, args.forecaster) if args.timeouts else audit_run(args.run_dir, args.forecaster)
+    for c in out.pop("timeouts_list" if args.timeouts else "contacts"):
         print(json.dumps(c))
     print(json.dumps(out))
     return 0
@@ -333,6 +333,8 @@ def _add_audit(sub) -> None:
                                       "(forensics + sub-sample excursion), one JSON line each, then totals")
     sp.add_argument("run_dir")
     sp.add_argument("--forecaster", default="oracle")
+    sp.add_argument("--timeouts", action="store_true",
+                    help="its timeouts instead: could a wait-and-go robot on the straight line have arrived?")
     sp.set_defaults(fn=_cmd_audit)
 
 

@@ -1,7 +1,8 @@
-"""Which timeouts could a robot have avoided? Per forecaster: the timeouts, and how many of them a wait-and-go robot on
-the straight start-goal line would have turned into arrivals (testbed/runs/arrival.py), judged three ways: within the
-robot's limits (the report's ``avoidable_timeout``), and at a controller's own cruise speed, without and with its
-clearance, and with that clearance also kept at rest (no agent may run into the waiting robot). ``--list`` prints each timeout: how far from the goal it ended and when the line robot arrives.
+"""Which timeouts could a robot have avoided, judged four ways? Per forecaster: the timeouts, and how many of them a
+wait-and-go robot on the straight start-goal line would have turned into arrivals (``testbed audit --timeouts``,
+testbed/runs/arrival.py): within the robot's limits (the report's ``avoidable_timeout``), at a controller's own cruise
+speed, with its clearance as well, and with that clearance kept at rest too (no agent may run into the waiting
+robot). ``--list`` prints each timeout with the line robot's arrival time under the first three.
 
     python docs/controllers/timeouts.py RUN [--speed 1.0] [--clearance 0.2] [--forecaster oracle] [--list]
 
@@ -14,11 +15,8 @@ import argparse
 import json
 from collections import defaultdict
 
-import numpy as np
-
 from testbed.control.mpc_options import MPCOptions
-from testbed.runs.arrival import line_arrival
-from testbed.runs.metrics import METRICS
+from testbed.runs.audit import audit_timeout
 from testbed.runs.results import read_records
 
 
@@ -30,29 +28,26 @@ def main() -> None:
     parser.add_argument("--forecaster", nargs="*", default=None)
     parser.add_argument("--list", action="store_true")
     args = parser.parse_args()
+    standards = {"avoidable (limits)": {}, f"at {args.speed:g} m/s": {"speed_mps": args.speed},
+                 f"at {args.speed:g} m/s, {args.clearance:g} m clear": {"speed_mps": args.speed, "clearance_m": args.clearance},
+                 f"at {args.speed:g} m/s, {args.clearance:g} m clear, untouched at rest":
+                     {"speed_mps": args.speed, "clearance_m": args.clearance, "touch_at_rest": False}}
     counts: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for rec in read_records(args.run):
         fc = rec.meta["forecaster"]
         if rec.status != "ok" or (args.forecaster and fc not in args.forecaster):
             continue
-        c = counts[fc]
-        c["episodes"] += 1
-        if not METRICS["timeout"](rec):
+        counts[fc]["episodes"] += 1
+        audits = [audit_timeout(rec, **kw) for kw in standards.values()]
+        if audits[0] is None:
             continue
-        c["timeouts"] += 1
-        limits = line_arrival(rec)
-        cruise = line_arrival(rec, speed_mps=args.speed)
-        careful = line_arrival(rec, speed_mps=args.speed, clearance_m=args.clearance)
-        c["avoidable (limits)"] += limits.arrives
-        c[f"at {args.speed:g} m/s"] += cruise.arrives
-        c[f"at {args.speed:g} m/s, {args.clearance:g} m clear"] += careful.arrives
-        c[f"at {args.speed:g} m/s, {args.clearance:g} m clear, untouched at rest"] += line_arrival(
-            rec, speed_mps=args.speed, clearance_m=args.clearance, touch_at_rest=False).arrives
+        counts[fc]["timeouts"] += 1
+        for name, a in zip(standards, audits):
+            counts[fc][name] += a.avoidable
         if args.list:
-            end = float(np.linalg.norm(rec.robot_array()[-1, :2] - np.asarray(rec.goal)))
-            print(f"{fc:12s} {rec.meta['scenario']['name']:28s} duration {rec.duration_s:4.1f} s, ended {end:4.1f} m "
-                  f"from the goal; line robot arrives at {limits.arrival_s:5.1f} / {cruise.arrival_s:5.1f} / "
-                  f"{careful.arrival_s:5.1f} s")
+            a = audits[0]
+            print(f"{fc:12s} {a.episode:28s} duration {a.duration_s:4.1f} s, ended {a.end_distance_m:4.1f} m from the "
+                  f"goal; line robot arrives at " + " / ".join(f"{b.line_arrival_s:5.1f}" for b in audits[:3]) + " s")
     for fc, c in counts.items():
         print(json.dumps({"forecaster": fc, **c}))
 

@@ -1,4 +1,5 @@
-"""Contact-by-contact audit of one forecaster's at-fault contacts in a run folder (``testbed audit``).
+"""Contact-by-contact audit of one forecaster's at-fault contacts in a run folder (``testbed audit``), and with
+``--timeouts`` its timeouts one by one (``testbed.runs.arrival``: could a wait-and-go robot on the line have arrived?).
 
 For each at-fault agent contact: the forensics verdict (``testbed.runs.forensics``: avoidable, first
 sight, the last time a manoeuvre still avoided it) and the partner's *sub-sample excursion*: how far
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from forecaster.constants import FORECAST_DT_S
+from testbed.runs.arrival import line_arrival
 from testbed.runs.forensics import classify_contacts
 from testbed.runs.record import EpisodeRecord, load_arrays
 from testbed.runs.results import read_records
@@ -70,12 +72,56 @@ def audit_record(rec: EpisodeRecord) -> list[ContactAudit]:
     return out
 
 
-def audit_run(run_dir: str | Path, forecaster: str) -> dict:
-    """Every at-fault contact of ``forecaster``'s ok episodes: ``{"episodes", "at_fault_episodes",
-    "avoidable_episodes", "foreseen_episodes", "contacts": [ContactAudit as dict, ...]}``."""
+@dataclass(frozen=True)
+class TimeoutAudit:
+    """One timeout. Attributes: episode (scenario name), duration_s, end_distance_m (from the goal when time ran out),
+    freeze_s, line_arrival_s (when the wait-and-go robot on the straight line arrives, inf if not in the record's
+    time; at ``speed_mps`` and ``clearance_m`` if given), and avoidable (it arrives)."""
+
+    episode: str
+    duration_s: float
+    end_distance_m: float
+    freeze_s: float
+    line_arrival_s: float
+    avoidable: bool
+
+
+def audit_timeout(rec: EpisodeRecord, speed_mps: float | None = None, clearance_m: float = 0.0,
+                  touch_at_rest: bool = True) -> TimeoutAudit | None:
+    """The timeout of one episode, audited (None for an episode that arrived). The defaults are the metric
+    ``avoidable_timeout``'s standard: the robot's own limits, no clearance, contacts at rest allowed."""
+    from testbed.runs.metrics import freeze_time, timeout
+
+    if not timeout(rec):
+        return None
+    arrival = line_arrival(rec, speed_mps=speed_mps, clearance_m=clearance_m, touch_at_rest=touch_at_rest)
+    end = float(np.linalg.norm(rec.robot_array()[-1, :2] - np.asarray(rec.goal, float)))
+    return TimeoutAudit(rec.meta.get("scenario", {}).get("name", rec.key), float(rec.duration_s), end,
+                        float(freeze_time(rec)), arrival.arrival_s, arrival.arrives)
+
+
+def finished_of(run_dir: str | Path, forecaster: str) -> list[EpisodeRecord]:
+    """``forecaster``'s ok episodes in a run folder; ValueError naming both where there is none."""
     recs = [r for r in read_records(Path(run_dir)) if r.ok and r.meta.get("forecaster") == forecaster]
     if not recs:
         raise ValueError(f"{run_dir}: no finished episode of forecaster {forecaster!r}")
+    return recs
+
+
+def audit_timeouts(run_dir: str | Path, forecaster: str) -> dict:
+    """Every timeout of ``forecaster``'s ok episodes: ``{"episodes", "timeouts", "avoidable_timeouts",
+    "timeouts_list": [TimeoutAudit as dict, ...]}`` (``line_arrival_s`` None where the line robot does not arrive)."""
+    recs = finished_of(run_dir, forecaster)
+    audits = [a for a in (audit_timeout(r) for r in recs) if a is not None]
+    return {"forecaster": forecaster, "episodes": len(recs), "timeouts": len(audits),
+            "avoidable_timeouts": sum(a.avoidable for a in audits),
+            "timeouts_list": [{**asdict(a), "line_arrival_s": a.line_arrival_s if a.avoidable else None} for a in audits]}
+
+
+def audit_run(run_dir: str | Path, forecaster: str) -> dict:
+    """Every at-fault contact of ``forecaster``'s ok episodes: ``{"episodes", "at_fault_episodes",
+    "avoidable_episodes", "foreseen_episodes", "contacts": [ContactAudit as dict, ...]}``."""
+    recs = finished_of(run_dir, forecaster)
     contacts = [a for r in recs for a in audit_record(r)]
     return {"forecaster": forecaster, "episodes": len(recs), "at_fault_episodes": len({a.episode for a in contacts}),
             "avoidable_episodes": len({a.episode for a in contacts if a.avoidable}),

@@ -36,3 +36,38 @@ def test_audit_lists_every_at_fault_episode_of_a_run(tmp_path, capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     assert json.loads(lines[-1])["at_fault_episodes"] == faults and len(lines) == len(out["contacts"]) + 1
     assert main(["audit", str(tmp_path), "--forecaster", "p2t"]) == 2  # no such episodes: one clear error
+
+
+def test_audit_lists_every_timeout_and_whether_the_line_robot_arrives(tmp_path, capsys):
+    from dataclasses import replace
+
+    from testbed.runs.cases import Case, _scenario, case_record, plaza_scene
+    from testbed.runs.results import append_record
+
+    class Parked:
+        name = "parked"
+
+        def reset(self, scenario, scene):
+            pass
+
+        def act(self, observation, forecast):
+            return 0.0, 0.0
+
+    def parked_on(name, truth):
+        case = Case(name, plaza_scene(), _scenario((2.0, 10.0, 0.0), (18.0, 10.0)), truth, prediction="cv", duration_s=20.0)
+        rec = case_record(case, Parked())
+        return replace(rec, key=name, meta={**rec.meta, "forecaster": "cv", "scenario": {**rec.meta["scenario"], "name": name}})
+
+    append_record(tmp_path, parked_on("open_line", []))
+    append_record(tmp_path, parked_on("blocked_line", [lambda t: np.array([10.0, 10.0])]))  # stands on it for good
+    from testbed.runs.audit import audit_timeouts
+
+    out = audit_timeouts(tmp_path, "cv")
+    assert out["episodes"] == 2 and out["timeouts"] == 2 and out["avoidable_timeouts"] == 1
+    by_name = {a["episode"]: a for a in out["timeouts_list"]}
+    assert by_name["open_line"]["avoidable"] and 13.0 < by_name["open_line"]["line_arrival_s"] < 14.0
+    assert not by_name["blocked_line"]["avoidable"] and by_name["blocked_line"]["line_arrival_s"] is None
+    assert by_name["open_line"]["end_distance_m"] == 16.0 and by_name["open_line"]["freeze_s"] > 19.0
+    assert main(["audit", str(tmp_path), "--forecaster", "cv", "--timeouts"]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.strip().splitlines()]
+    assert len(lines) == 3 and lines[-1]["avoidable_timeouts"] == 1
