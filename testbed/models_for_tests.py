@@ -1,4 +1,5 @@
-"""Deliberately broken forecasters, importable by path, for failure-handling tests and demos."""
+"""Deliberately broken forecasters and a controller that never moves, importable by path, for failure-handling
+tests, the timeout forensics' tests and demos (``--controller testbed.models_for_tests:StandStill``)."""
 
 from __future__ import annotations
 
@@ -26,3 +27,16 @@ class NaNForecaster:
     def predict(self, history: np.ndarray, scene: SceneContext | None) -> Prediction:
         n = len(history)
         return Prediction(np.full((n, 1, 12, 2), np.nan), np.ones((n, 1)))
+
+
+class StandStill:
+    """A controller that never moves: any contact is the agent walking into the robot, and every episode it
+    drives times out (what the timeout forensics are tested on)."""
+
+    name = "stand"
+
+    def reset(self, scenario, scene) -> None:
+        pass
+
+    def act(self, observation, forecast) -> tuple[float, float]:
+        return 0.0, 0.0

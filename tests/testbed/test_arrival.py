@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from testbed.models_for_tests import StandStill
 from testbed.runs.arrival import line_arrival, turn_time_s
 from testbed.runs.cases import Case, _scenario, case_record, plaza_scene, polyline_track
 from testbed.runs.episode import run_episode
@@ -17,18 +18,6 @@ from testbed.scenario.loader import load_scenarios
 from testbed.scenario.spec import RobotLimits
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-class _Parked:
-    """Never moves: every episode it drives times out."""
-
-    name = "parked"
-
-    def reset(self, scenario, scene) -> None:
-        pass
-
-    def act(self, observation, forecast) -> tuple[float, float]:
-        return 0.0, 0.0
 
 
 class _Profile:
@@ -59,7 +48,7 @@ def _line_case(truth, heading: float = 0.0, duration_s: float = 20.0) -> Case:
 
 
 def test_an_empty_line_is_driven_at_top_speed_after_the_ramp():
-    rec = case_record(_line_case([]), _Parked())
+    rec = case_record(_line_case([]), StandStill())
     need = 16.0 - rec.goal_tolerance_m
     got = line_arrival(rec)
     assert METRICS["timeout"](rec) == 1.0
@@ -71,7 +60,7 @@ def test_an_empty_line_is_driven_at_top_speed_after_the_ramp():
 
 
 def test_a_robot_facing_away_turns_on_the_spot_first():
-    rec = case_record(_line_case([], heading=math.pi), _Parked())
+    rec = case_record(_line_case([], heading=math.pi), StandStill())
     turn = turn_time_s(math.pi, RobotLimits())  # π / 1.5 + 1.5 / 4 = 2.47 s, rest to rest
     assert turn == pytest.approx(math.pi / 1.5 + 1.5 / 4.0)
     got = line_arrival(rec)
@@ -85,26 +74,26 @@ def _standing_walker(leave_s: float):
 
 
 def test_a_walker_standing_on_the_line_makes_the_robot_wait_until_it_leaves():
-    rec = case_record(_line_case([_standing_walker(8.0)]), _Parked())
+    rec = case_record(_line_case([_standing_walker(8.0)]), StandStill())
     got = line_arrival(rec)
     # the robot's centre must stay 0.6 m short of x = 10 until the walker is 0.6 m off the line (8.4 s); from
     # there it needs (17.8 - 9.4) / 1.2 = 7.0 s at top speed, and at most 0.8 s more to get up to it
     assert 8.0 + 8.4 / 1.2 - 0.1 <= got.arrival_s <= 8.4 + 8.4 / 1.2 + 0.8 + 0.1
     assert min(got.speeds_mps) == 0.0  # it waited
-    never = case_record(_line_case([_standing_walker(1e9)]), _Parked())
+    never = case_record(_line_case([_standing_walker(1e9)]), StandStill())
     assert not line_arrival(never).arrives and METRICS["avoidable_timeout"](never) == 0.0
     assert METRICS["timeout"](never) == 1.0
 
 
 def test_a_wider_clearance_keeps_the_robot_off_a_walker_beside_the_line():
     beside = lambda t: np.array([10.0, 10.75])  # surface gap 0.15 m to a robot on the line
-    rec = case_record(_line_case([beside]), _Parked())
+    rec = case_record(_line_case([beside]), StandStill())
     assert line_arrival(rec).arrives
     assert not line_arrival(rec, clearance_m=0.2).arrives
 
 
 def test_an_episode_that_arrived_is_no_timeout_to_explain():
-    rec = case_record(_line_case([]), _Profile(line_arrival(case_record(_line_case([]), _Parked())).speeds_mps))
+    rec = case_record(_line_case([]), _Profile(line_arrival(case_record(_line_case([]), StandStill())).speeds_mps))
     assert METRICS["timeout"](rec) == 0.0 and METRICS["avoidable_timeout"](rec) == 0.0
 
 
@@ -115,7 +104,7 @@ def test_the_wait_and_go_profile_driven_through_the_world_on_sdd_arrives_without
                                        episodes=4) if s.name == name]
     x, y, _ = sc.robot_start
     sc = replace(sc, robot_start=(x, y, math.atan2(sc.goal[1] - y, sc.goal[0] - x)))
-    parked = run_episode(sc, None, _Parked(), data=str(sdd_root))
+    parked = run_episode(sc, None, StandStill(), data=str(sdd_root))
     got = line_arrival(parked)
     free = 0.1 * _free_steps(float(np.hypot(sc.goal[0] - x, sc.goal[1] - y)) - sc.goal_tolerance_m)
     assert got.arrives and got.go_step == 0
@@ -130,7 +119,7 @@ def test_the_wait_and_go_profile_driven_through_the_world_on_sdd_arrives_without
 
 def test_a_robot_that_must_not_be_touched_at_rest_cannot_let_a_head_on_walker_pass_through_it():
     walker = polyline_track(np.array([[17.0, 10.0], [-20.0, 10.0]]), 1.0)  # walks the whole line, head-on
-    rec = case_record(_line_case([walker]), _Parked())
+    rec = case_record(_line_case([walker]), StandStill())
     free = 0.1 * _free_steps(16.0 - rec.goal_tolerance_m)
     lenient = line_arrival(rec)
     # it stops where they meet and is walked through at rest (1.2 m of overlap at 1 m/s), then drives on: the

@@ -41,21 +41,13 @@ def test_audit_lists_every_at_fault_episode_of_a_run(tmp_path, capsys):
 def test_audit_lists_every_timeout_and_whether_the_line_robot_arrives(tmp_path, capsys):
     from dataclasses import replace
 
+    from testbed.models_for_tests import StandStill
     from testbed.runs.cases import Case, _scenario, case_record, plaza_scene
     from testbed.runs.results import append_record
 
-    class Parked:
-        name = "parked"
-
-        def reset(self, scenario, scene):
-            pass
-
-        def act(self, observation, forecast):
-            return 0.0, 0.0
-
     def parked_on(name, truth):
         case = Case(name, plaza_scene(), _scenario((2.0, 10.0, 0.0), (18.0, 10.0)), truth, prediction="cv", duration_s=20.0)
-        rec = case_record(case, Parked())
+        rec = case_record(case, StandStill())
         return replace(rec, key=name, meta={**rec.meta, "forecaster": "cv", "scenario": {**rec.meta["scenario"], "name": name}})
 
     append_record(tmp_path, parked_on("open_line", []))

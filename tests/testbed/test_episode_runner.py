@@ -9,26 +9,15 @@ import pytest
 
 from forecaster.api import Prediction
 from testbed import Scenario, SyntheticCrowd
-from testbed.control.base import ControlObservation, Forecast
 from testbed.world.sources import make_world
 from testbed.runs.episode import EpisodeConfig, run_episode
 from testbed.runs.metrics import episode_metrics
 from testbed.models_for_tests import CrashingForecaster  # noqa: F401  (import path used by the sweep)
+from testbed.models_for_tests import StandStill
 from testbed.runs.results import read_records
 from testbed.runs.sweep import expand, run_sweep
 from forecaster.models.baselines import ConstantVelocity
 
-
-class StandStill:
-    """A controller that never moves: any contact is the agent walking into the robot."""
-
-    name = "stand"
-
-    def reset(self, scenario, scene):
-        pass
-
-    def act(self, observation: ControlObservation, forecast: Forecast):
-        return 0.0, 0.0
 
 
 class Forward:
