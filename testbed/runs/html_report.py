@@ -131,9 +131,13 @@ def episode_rows(records: list[EpisodeRecord]) -> list[dict]:
         av = media.metric_value("avoidable_at_fault", r)
         seen = media.metric_value("foreseen_at_fault", r)
         fault = media.metric_value("at_fault", r)
+        outcome = media.outcome(r)
+        if outcome == "timeout":  # the timeout forensics' verdict instead (testbed/runs/arrival.py)
+            late = media.metric_value("avoidable_timeout", r)
+            av, seen = (None if late is None or not math.isfinite(late) else late), None
         rows.append({"key": r.key, "situation": media.situation(r), "scene": r.meta.get("scene_id", "?"),
                      "forecaster": r.meta.get("forecaster", "?"), "controller": r.meta.get("controller", "?"),
-                     "seed": r.meta.get("seed"), "outcome": media.outcome(r), "reason": r.reason,
+                     "seed": r.meta.get("seed"), "outcome": outcome, "reason": r.reason,
                      "min_distance": _fmt(d, "{:.2f}"), "min_distance_sort": _num(d),
                      "at_fault": "–" if fault is None else ("yes" if fault else "no"),
                      "avoidable": "–" if av is None else ("no" if not av else ("yes, foreseen" if seen else "yes")),

@@ -128,3 +128,13 @@ def test_a_robot_that_must_not_be_touched_at_rest_cannot_let_a_head_on_walker_pa
     assert 0.0 in lenient.speeds_mps
     # every point of the line is walked over, so a robot that may not be touched even at rest never gets through
     assert not line_arrival(rec, touch_at_rest=False).arrives
+
+
+def test_the_episode_browser_says_which_timeouts_were_avoidable():
+    from testbed.runs.html_report import episode_rows
+
+    open_line = case_record(_line_case([]), StandStill())
+    blocked = case_record(_line_case([_standing_walker(1e9)]), StandStill())
+    rows = {r["key"]: r for r in episode_rows([replace(open_line, key="open"), replace(blocked, key="blocked")])}
+    assert rows["open"]["outcome"] == rows["blocked"]["outcome"] == "timeout"
+    assert rows["open"]["avoidable"] == "yes" and rows["blocked"]["avoidable"] == "no"
