@@ -402,7 +402,7 @@ def unforeseen_at_fault(rec: EpisodeRecord) -> float:
 
 
 # ---------------------------------------------------------------- timeout forensics (testbed/runs/arrival.py)
-@metric("avoidable_timeout", "avoidable timeout", rate=True, higher_is_better=False)
+@metric("avoidable_timeout", "avoidable timeout", rate=True, table=True, higher_is_better=False)
 def avoidable_timeout(rec: EpisodeRecord) -> float:
     """1 if the robot timed out where a wait-and-go robot on the straight start-goal line, within the same limits and
     knowing the logged crowd, would have arrived with no contact while moving (testbed.runs.arrival)."""
