@@ -7,7 +7,6 @@ An agent's position is the box centre (pixels). Boxes with ``lost`` = 1 are drop
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 from pathlib import Path
 
