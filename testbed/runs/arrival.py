@@ -34,6 +34,7 @@ crosses one the answer is optimistic.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,7 +45,9 @@ from testbed.scenario.spec import RobotLimits
 
 MOVING_MPS = 0.1  # the world's at-fault speed: slower than this, a contact is not the robot's fault
 
-__all__ = ["LineArrival", "MOVING_MPS", "line_arrival", "turn_time_s"]
+__all__ = ["LineArrival", "MOVING_MPS", "line_arrival", "line_robot_arrives", "turn_time_s"]
+
+_ARRIVES: dict[int, bool] = {}  # id(record) -> line_robot_arrives, dropped when the record is collected
 
 
 @dataclass(frozen=True)
@@ -116,6 +119,17 @@ def line_arrival(rec: EpisodeRecord, limits: RobotLimits | None = None, clearanc
         if reachable[:, -1].any():
             return LineArrival(float(times[k + 1]), go, _profile(history, reachable, dv))
     return LineArrival(math.inf, go)
+
+
+def line_robot_arrives(rec: EpisodeRecord) -> bool:
+    """Whether the default line robot (the robot's limits, no clearance, contacts at rest allowed) arrives: the
+    metric ``avoidable_timeout``'s question, computed once per record (the report's table, its paired tests and
+    the episode browser all ask it)."""
+    key = id(rec)
+    if key not in _ARRIVES:
+        _ARRIVES[key] = line_arrival(rec).arrives
+        weakref.finalize(rec, _ARRIVES.pop, key, None)
+    return _ARRIVES[key]
 
 
 def _profile(history: list[np.ndarray], final: np.ndarray, dv: float) -> tuple[float, ...]:

@@ -402,23 +402,15 @@ def unforeseen_at_fault(rec: EpisodeRecord) -> float:
 
 
 # ---------------------------------------------------------------- timeout forensics (testbed/runs/arrival.py)
-_ARRIVES: dict[int, float] = {}  # id(record) -> whether the line robot arrives, dropped when the record is collected
-
-
 @metric("avoidable_timeout", "avoidable timeout", rate=True, table=True, higher_is_better=False)
 def avoidable_timeout(rec: EpisodeRecord) -> float:
     """1 if the robot timed out where a wait-and-go robot on the straight start-goal line, within the same limits and
     knowing the logged crowd, would have arrived with no contact while moving (testbed.runs.arrival)."""
+    from testbed.runs.arrival import line_robot_arrives
+
     if not timeout(rec):
         return 0.0
-    from testbed.runs.arrival import line_arrival
-
-    key = id(rec)
-    if key not in _ARRIVES:  # computed once per record (the report's table, paired tests and browser all ask)
-        try:
-            _ARRIVES[key] = float(line_arrival(rec).arrives)
-        except FileNotFoundError:  # a record written before agents were recorded
-            return float("nan")
-        weakref.finalize(rec, _ARRIVES.pop, key, None)
-    return _ARRIVES[key]
-
+    try:
+        return float(line_robot_arrives(rec))
+    except FileNotFoundError:  # a record written before agents were recorded
+        return float("nan")
