@@ -34,18 +34,16 @@ crosses one the answer is optimistic.
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
 from testbed.runs.forensics import robot_limits
-from testbed.runs.record import EpisodeRecord, load_arrays
+from testbed.runs.record import EpisodeRecord, load_arrays, once_per_record
 from testbed.scenario.spec import RobotLimits
+from testbed.world.contacts import AT_FAULT_SPEED_MPS
 
-MOVING_MPS = 0.1  # the world's at-fault speed: slower than this, a contact is not the robot's fault
-
-__all__ = ["LineArrival", "MOVING_MPS", "line_arrival", "line_robot_arrives", "turn_time_s"]
+__all__ = ["LineArrival", "line_arrival", "line_robot_arrives", "turn_time_s"]
 
 _ARRIVES: dict[int, bool] = {}  # id(record) -> line_robot_arrives, dropped when the record is collected
 
@@ -94,6 +92,9 @@ def line_arrival(rec: EpisodeRecord, limits: RobotLimits | None = None, clearanc
     heading_error = abs(math.remainder(math.atan2(direction[1], direction[0]) - float(start[2]), math.tau))
     go = int(math.ceil(turn_time_s(heading_error, limits) / dt - 1e-9))
     top = limits.v_max_mps if speed_mps is None else min(float(speed_mps), limits.v_max_mps)
+    if not top > 0 or not clearance_m >= 0:
+        raise ValueError(f"line_arrival: speed_mps = {speed_mps} (capped at v_max {limits.v_max_mps}) must be positive "
+                         f"and clearance_m = {clearance_m} at least 0")
     levels = max(1, int(math.ceil(top / (limits.accel_max_mps2 * dt) - 1e-9)))
     dv = top / levels
     cell = dv * dt  # speed level j advances j cells in a step
@@ -102,7 +103,7 @@ def line_arrival(rec: EpisodeRecord, limits: RobotLimits | None = None, clearanc
     agents = np.asarray(arrays["agent_xy"], float)  # [K, J, 2], NaN where unrecorded
     reach = float(rec.robot_radius_m) + float(clearance_m) + np.asarray(arrays["agent_radius_m"], float)
     line = start[:2] + np.minimum(np.arange(n_cells) * cell, need)[:, None] * direction
-    moving = (np.arange(levels + 1) * dv > MOVING_MPS) | (not touch_at_rest)
+    moving = (np.arange(levels + 1) * dv > AT_FAULT_SPEED_MPS) | (not touch_at_rest)
     reachable = np.zeros((levels + 1, n_cells), bool)  # [speed level, cell] after the step
     reachable[0, 0] = True
     history = []
@@ -125,11 +126,7 @@ def line_robot_arrives(rec: EpisodeRecord) -> bool:
     """Whether the default line robot (the robot's limits, no clearance, contacts at rest allowed) arrives: the
     metric ``avoidable_timeout``'s question, computed once per record (the report's table, its paired tests and
     the episode browser all ask it)."""
-    key = id(rec)
-    if key not in _ARRIVES:
-        _ARRIVES[key] = line_arrival(rec).arrives
-        weakref.finalize(rec, _ARRIVES.pop, key, None)
-    return _ARRIVES[key]
+    return once_per_record(_ARRIVES, rec, lambda r: line_arrival(r).arrives)
 
 
 def _profile(history: list[np.ndarray], final: np.ndarray, dv: float) -> tuple[float, ...]:

@@ -8,13 +8,12 @@ uses ``rate`` to choose McNemar (0/1 outcomes) or a paired bootstrap of the mean
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from testbed.runs.record import EpisodeRecord, load_arrays
+from testbed.runs.record import EpisodeRecord, load_arrays, once_per_record
 
 INTRUSION_DISTANCE_M = 0.5   # personal-space threshold (Francis et al. 2023)
 FREEZE_SPEED_MPS = 0.05
@@ -356,14 +355,10 @@ def _verdicts(rec: EpisodeRecord) -> list | None:
 
     if not any(c.kind == "agent" and c.at_fault for c in rec.contacts):
         return []
-    key = id(rec)
-    if key not in _VERDICTS:
-        try:
-            _VERDICTS[key] = classify_contacts(rec)
-        except FileNotFoundError:  # a record written before agents were recorded
-            return None
-        weakref.finalize(rec, _VERDICTS.pop, key, None)
-    return _VERDICTS[key]
+    try:
+        return once_per_record(_VERDICTS, rec, classify_contacts)
+    except FileNotFoundError:  # a record written before agents were recorded
+        return None
 
 
 def _count(rec: EpisodeRecord, keep: Callable) -> float:

@@ -15,10 +15,11 @@ recomputes every figure offline. The record has two parts:
 from __future__ import annotations
 
 import hashlib
+import weakref
 from functools import lru_cache
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 
@@ -241,3 +242,17 @@ def _finite(obj: Any) -> Any:
 
 
 __all__ = ["ARRAYS_DIR", "Contact", "EpisodeRecord", "arrays_name", "load_arrays", "write_arrays"]
+
+
+_T = TypeVar("_T")
+
+
+def once_per_record(cache: dict[int, Any], rec: EpisodeRecord, compute: Callable[[EpisodeRecord], _T]) -> _T:
+    """``compute(rec)``, computed once per record object and kept in ``cache`` until the record is collected: the
+    report's table, its paired tests and the episode browser ask the same forensics of each record. An exception
+    from ``compute`` is raised and nothing is kept."""
+    key = id(rec)
+    if key not in cache:
+        cache[key] = compute(rec)
+        weakref.finalize(rec, cache.pop, key, None)
+    return cache[key]

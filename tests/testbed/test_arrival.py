@@ -138,3 +138,11 @@ def test_the_episode_browser_says_which_timeouts_were_avoidable():
     rows = {r["key"]: r for r in episode_rows([replace(open_line, key="open"), replace(blocked, key="blocked")])}
     assert rows["open"]["outcome"] == rows["blocked"]["outcome"] == "timeout"
     assert rows["open"]["avoidable"] == "yes" and rows["blocked"]["avoidable"] == "no"
+
+
+def test_a_robot_asked_to_drive_at_no_speed_is_told_so():
+    rec = case_record(_line_case([]), StandStill())
+    with pytest.raises(ValueError, match=r"speed_mps = 0.0 .* must be positive"):
+        line_arrival(rec, speed_mps=0.0)
+    with pytest.raises(ValueError, match=r"clearance_m = -0.1 at least 0"):
+        line_arrival(rec, clearance_m=-0.1)
