@@ -23,19 +23,14 @@ from testbed import plugins
 from testbed.runs.episode import EpisodeConfig, run_episode
 from testbed.runs.forensics import classify_contacts
 from testbed.runs.results import read_records
-from testbed.scenario.loader import load_scenarios
+from testbed.scenario.loader import placed_scenario
 from testbed.world.recorder import RecorderConfig
 
 
 def rerun_all_modes(rec, data: str):
     """The record's episode simulated again with every forecast mode recorded."""
     meta = rec.meta
-    name, scene = meta["scenario"]["name"], meta["scene_id"]
-    index = int(name.rsplit("_", 2)[1])
-    scenario = next((s for s in load_scenarios(meta["scenario_file"], data=data, scenes=[scene], episodes=index + 1)
-                    if s.name == name), None)
-    if scenario is None:
-        raise SystemExit(f"{name}: no such scenario in {meta['scenario_file']} (scene {scene}, {index + 1} episodes)")
+    scenario = placed_scenario(meta["scenario_file"], meta["scenario"]["name"], data)
     config = EpisodeConfig(recorder=RecorderConfig(keep_modes=-1))
     controller = plugins.controller(meta["controller"], scenario.controller_options)
     return run_episode(scenario, plugins.forecaster(meta["forecaster"]), controller, rec.key, data=data, config=config)

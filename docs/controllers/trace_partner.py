@@ -18,7 +18,7 @@ import numpy as np
 from forecaster.data.root import resolve_data_root
 from testbed import plugins
 from testbed.runs.episode import run_episode
-from testbed.scenario.loader import load_scenarios
+from testbed.scenario.loader import placed_scenario
 
 LOOKAHEAD_S = 1.2
 
@@ -31,9 +31,7 @@ def main() -> None:
     parser.add_argument("--agent", type=int, default=None, help="track id (default: the first at-fault partner)")
     args = parser.parse_args()
     data = str(resolve_data_root(None))
-    scene, index = args.episode.rsplit("_", 2)[0], int(args.episode.rsplit("_", 2)[1])
-    scenario = next(s for s in load_scenarios("scenarios/sdd_crossings.py", data=data, scenes=[scene], episodes=index + 1)
-                    if s.name == args.episode)
+    scenario = placed_scenario("scenarios/sdd_crossings.py", args.episode, data)
     controller = plugins.controller("mpc", scenario.controller_options)
     steps = []
     act = controller.act

@@ -32,7 +32,7 @@ from testbed import plugins
 from testbed.runs.episode import Episode
 from testbed.runs.record import load_arrays
 from testbed.runs.results import read_records
-from testbed.scenario.loader import load_scenarios
+from testbed.scenario.loader import placed_scenario
 
 LOOKAHEAD_STEPS = 3  # forecast steps of 0.4 s: 1.2 s ahead
 SIM_STEPS_PER_FORECAST_STEP = 4
@@ -53,10 +53,7 @@ def paired_forecasts(name: str, driver: str, other: str, data: str, scenario_fil
     """Simulate ``name`` with ``driver`` and ``other`` as the episode's shadow forecaster (the loop's own paired
     comparison: the same rows, histories, scene and classes); return every issued forecast with the shadow's, and the
     record's arrays (the agents' logged positions near the robot)."""
-    scene, index = name.rsplit("_", 2)[0], int(name.rsplit("_", 2)[1])
-    scenario = next((s for s in load_scenarios(scenario_file, data=data, scenes=[scene], episodes=index + 1) if s.name == name), None)
-    if scenario is None:
-        raise SystemExit(f"{name}: no such scenario in {scenario_file} (scene {scene}, {index + 1} episodes)")
+    scenario = placed_scenario(scenario_file, name, data)
     episode = Episode(scenario, plugins.forecaster(driver), plugins.controller("mpc", scenario.controller_options), data,
                       shadow=plugins.forecaster(other))
     calls: list[dict] = []

@@ -68,3 +68,18 @@ def load_scenarios(path: str | Path, **options: Any) -> list[Scenario]:
     if not result:
         raise ScenarioFileError(f"{path}: scenarios() returned no scenario")
     return result
+
+
+def placed_scenario(path: str | Path, name: str, data: str | None = None) -> Scenario:
+    """One episode of a placed SDD scenario file by its name, ``<scene>_<slot>_<family>`` (e.g. ``nexus_5_085_crossing``,
+    as ``testbed.placement`` names them): the file is expanded for that scene up to that slot, so the episode is the
+    one a full run drove. ScenarioFileError naming the file and the name where it is not there."""
+    parts = name.rsplit("_", 2)
+    if len(parts) != 3 or not parts[1].isdigit():
+        raise ScenarioFileError(f"{path}: {name!r} is not a placed episode name <scene>_<slot>_<family> "
+                                "(e.g. nexus_5_085_crossing)")
+    scene, slot = parts[0], int(parts[1])
+    found = [s for s in load_scenarios(path, data=data, scenes=[scene], episodes=slot + 1) if s.name == name]
+    if not found:
+        raise ScenarioFileError(f"{path}: no episode named {name!r} among scene {scene}'s first {slot + 1} slots")
+    return found[0]

@@ -47,3 +47,16 @@ def test_scenario_field_validation():
         Scenario(name="x", scene_id="quad_0", crowd_mode="chaos")
     with pytest.raises(ValueError, match="duration_s must be > 0"):
         Scenario(name="x", scene_id="quad_0", duration_s=0)
+
+
+def test_a_placed_episode_is_found_by_its_name_and_a_wrong_name_is_named(sdd_root):
+    from testbed.scenario.loader import placed_scenario
+
+    path = SCENARIOS / "sdd_crossings.py"
+    full = load_scenarios(path, data=str(sdd_root), scenes=["hyang_8"], episodes=3)
+    assert placed_scenario(path, full[2].name, str(sdd_root)) == full[2]  # the same episode as in a whole run
+    with pytest.raises(ScenarioFileError, match="'hyang_8' is not a placed episode name"):
+        placed_scenario(path, "hyang_8", str(sdd_root))
+    wrong = "hyang_8_002_" + ("along" if full[2].name.endswith("_crossing") else "crossing")
+    with pytest.raises(ScenarioFileError, match=f"no episode named '{wrong}' among scene hyang_8's first 3"):
+        placed_scenario(path, wrong, str(sdd_root))

@@ -20,7 +20,7 @@ from forecaster.data.root import resolve_data_root
 from testbed import plugins
 from testbed.control.rollout import rollout
 from testbed.runs.episode import run_episode
-from testbed.scenario.loader import load_scenarios
+from testbed.scenario.loader import placed_scenario
 
 
 def first_step_report(f: safety.SafetyFilter, command, observation, forecast, limits, dt_s, first_sight, jitter_m,
@@ -45,9 +45,7 @@ def first_step_report(f: safety.SafetyFilter, command, observation, forecast, li
 
 def main(name: str, forecaster: str, agent: int, t0: float, t1: float) -> None:
     data = str(resolve_data_root(None))
-    scene, idx = name.rsplit("_", 2)[0], int(name.rsplit("_", 2)[1])
-    scenario = next(s for s in load_scenarios("scenarios/sdd_crossings.py", data=data, scenes=[scene], episodes=idx + 1)
-                    if s.name == name)
+    scenario = placed_scenario("scenarios/sdd_crossings.py", name, data)
     original = safety.SafetyFilter.filter
 
     def traced(self, command, observation, forecast, limits, dt_s, first_sight=None, jitter_m=None):

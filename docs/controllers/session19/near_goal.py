@@ -16,7 +16,7 @@ import numpy as np
 from forecaster.data.root import resolve_data_root
 from testbed import plugins
 from testbed.runs.episode import run_episode
-from testbed.scenario.loader import load_scenarios
+from testbed.scenario.loader import placed_scenario
 
 
 def main() -> None:
@@ -27,9 +27,7 @@ def main() -> None:
     parser.add_argument("--to", dest="t1", type=float, default=1e9)
     args = parser.parse_args()
     data = str(resolve_data_root(None))
-    scene, index = args.episode.rsplit("_", 2)[0], int(args.episode.rsplit("_", 2)[1])
-    scenario = next(s for s in load_scenarios("scenarios/sdd_crossings.py", data=data, scenes=[scene], episodes=index + 1)
-                    if s.name == args.episode)
+    scenario = placed_scenario("scenarios/sdd_crossings.py", args.episode, data)
     controller = plugins.controller("mpc", scenario.controller_options)
     act, goal = controller.act, np.asarray(scenario.goal, float)
 
