@@ -1,7 +1,8 @@
 """`testbed bench`: every closed-loop performance figure in one JSON document (medians, same-process baselines).
 
 Parts: ``sim_only`` (the world alone), ``mpc`` (solve times, testbed.bench.mpc, and ``mpc_jit``: the compiled
-solver against the uncompiled one on the same NLPs), ``episodes`` (real-time
+solver against the uncompiled one on the same NLPs; ``mpc_budget``: the real-time iteration budget against solving
+to convergence), ``episodes`` (real-time
 factor per forecaster through the episode core) and ``sweep`` (1 vs 2 workers, local and Ray)."""
 
 from __future__ import annotations
@@ -169,11 +170,13 @@ def run_bench(parts: list[str], data=None, quick: bool = False) -> dict:
     if "sim_only" in parts:
         out["sim_only"] = bench_sim(root, quick) if root else {"skipped": "needs SDD (LOOPCAST_SDD)"}
     if "mpc" in parts:
-        from testbed.bench.mpc import bench_jit, bench_mpc
+        from testbed.bench.mpc import bench_budget, bench_jit, bench_mpc
 
         out["mpc"] = bench_mpc(quick=quick)
         # the compiled solver on the default MPC's own NLPs (a one-off ~35 s compile per machine, then cached)
         out["mpc_jit"] = {"skipped": "--quick"} if quick else bench_jit()
+        # the real-time MPC's iteration budget against solving to convergence (README "Solve times")
+        out["mpc_budget"] = {"skipped": "--quick"} if quick else bench_budget()
     if "episodes" in parts:
         out["episodes"] = bench_episodes(root, quick)
     if "sweep" in parts:

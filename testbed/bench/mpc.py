@@ -137,6 +137,42 @@ def bench_jit(n_agents: int = 20, n_modes: int = 3, stage_rows: int = 12, seeds:
             "jit_file": str(compiled.jit_file) if compiled.jit_file else None}
 
 
+def bench_budget(budgets: Iterable[int] = (15, 20), n_agents: int = 20, n_modes: int = 3, seeds: int = 2,
+                 solves: int = 30, rounds: int = 2, jit: bool = True) -> dict[str, Any]:
+    """The real-time MPC (``MPCOptions.iteration_budget``) against solving to convergence, compiled, in the bench
+    crowd. ``closed_loop``: per-step solve times of each budget (0 = converged), the configurations interleaved
+    ``rounds`` times over ``seeds`` crowds so a change of the box's speed hits them alike. ``same_nlps``: the
+    converged MPC's own NLPs solved again under each budget, and how far a capped solve's first control (a, α)
+    lies from the converged one's: what the budget gives up, on identical inputs. ``jit``: compiled (the default
+    MPC's build; each budget is a shape of its own, compiled once per machine)."""
+    budgets = [0, *budgets]
+    steps: dict[int, dict[str, list]] = {b: {"ms": [], "iterations": [], "capped": []} for b in budgets}
+    for _ in range(rounds):
+        for b in budgets:
+            for seed in range(seeds):
+                st, _ = solver_run(n_agents, n_modes, "fatrop", solves, seed, {"jit": jit, "iteration_budget": b})
+                steps[b]["ms"] += st["solve_times_ms"]
+                steps[b]["iterations"] += st["iterations"]
+                steps[b]["capped"].append(st["capped"])
+    closed = {str(b): _times(v["ms"]) | {"iterations_p95": float(np.percentile(v["iterations"], 95)),
+                                          "capped_share": sum(v["capped"]) / len(v["ms"])} for b, v in steps.items()}
+    shape, record = recorded_nlps(n_agents, n_modes, {"jit": jit}, seeds, solves)
+    converged = get_problem(shape)
+    same = {}
+    for b in budgets[1:]:
+        capped_problem = get_problem(replace(shape, iteration_budget=b))
+        off = []
+        for w0, p, lbx, ubx in record:
+            full, cut = converged.solve("fatrop", w0, p, lbx, ubx), capped_problem.solve("fatrop", w0, p, lbx, ubx)
+            if cut.capped and full.ok:
+                off.append(float(np.max(np.abs(cut.w[converged.acc_idx[0]] - full.w[converged.acc_idx[0]]))))
+        same[str(b)] = {"solves": len(record), "capped": len(off),
+                        "first_control_off_p50": float(np.median(off)) if off else 0.0,
+                        "first_control_off_p90": float(np.percentile(off, 90)) if off else 0.0}
+    return {"agents": n_agents, "modes": n_modes, "steps_per_config": seeds * solves * rounds,
+            "closed_loop": closed, "same_nlps": same}
+
+
 def _bench_solver(n_agents: int, n_modes: int, solver: str, solves: int, seed: int, options: dict,
                   crowd: int | None = None) -> dict[str, Any]:
     """One MPC row: solver time per step (the NLP solve alone)."""

@@ -77,7 +77,7 @@ class MPCController(PathTracking):
         o = self.options
         solvers = (o.solver,) + ((o.fallback_solver,) if o.fallback_solver not in ("none", o.solver) else ())
         self.shape = ProblemShape(o.horizon_steps, o.step_s, o.agent_rows, o.static_slots, solvers, o.max_iter, o.tol,
-                                  o.agent_constraint, o.jit)
+                                  o.agent_constraint, o.jit, o.iteration_budget)
         self.t_s = o.step_s * np.arange(1, o.horizon_steps + 1)
         self._problem: MPCProblem | None = None
         self.limits = RobotLimits()
@@ -136,6 +136,7 @@ class MPCController(PathTracking):
             "fallback_steps": 0,
             "brake_solves": 0,
             "brake_starts": 0,
+            "capped": 0,
             "used": {"fatrop": 0, "ipopt": 0, "brake": 0},
             "build_s": self._problem.build_s if self._problem else None,
         }
@@ -146,7 +147,8 @@ class MPCController(PathTracking):
         first solve, rescues (by the braking guess's solve or the fallback solver), brake fallbacks (with the infeasible
         and over-budget ones among them), the fallback rate, ``used``: how many steps' commands came from each solver
         or from the brake, and with ``brake_start`` the second solves from the braking guess (``brake_solves``) and how
-        many of them won (``brake_starts``)."""
+        many of them won (``brake_starts``), and with an ``iteration_budget`` the steps whose plan was a capped
+        iterate (``capped``)."""
         s = dict(self._stats)
         s["solve_times_ms"] = list(s["solve_times_ms"])
         s["used"] = dict(s["used"])
@@ -208,6 +210,7 @@ class MPCController(PathTracking):
         self._stats["iterations"].append(sum(max(r.iterations, 0) for r in calls))
 
         if sol.ok:
+            self._stats["capped"] += sol.capped
             w = sol.w.copy()
             w[prob.x_idx[:, 0]] += origin[0]
             w[prob.x_idx[:, 1]] += origin[1]

@@ -45,6 +45,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "static_margin_m": _range(0.0, 1.0),
     "ref_speed_mps": _range(0.0, 5.0, True),
     "max_iter": _range(1, 1000),
+    "iteration_budget": _range(0, 1000),
     "tol": _range(1e-10, 1.0),
     "time_budget_s": _range(0.0, math.inf, True),
     "infeasible_slack_m": _range(0.0, math.inf, True),
@@ -112,7 +113,12 @@ class MPCOptions:
         ref_speed_mps: speed of the carrot along the reference path (clipped to the robot's v_max).
         solver: primary NLP solver, ``fatrop`` (default, fastest here) or ``ipopt``.
         fallback_solver: tried when the primary one fails: ``ipopt``, ``fatrop`` or ``none``.
-        max_iter: iteration limit of each solver.
+        max_iter: iteration limit of each solver; a solve that reaches it failed (the fallback solver is tried).
+        iteration_budget: 0 (off, the default) or the primary solver's iteration limit in a real-time MPC: a solve
+            that reaches it is used as it stands (its last iterate, counted in ``stats['capped']``), its first step
+            checked by the safety filter like any other, and the next step warm-starts from it. This bounds the
+            solve time by the iteration count rather than the wall clock, so a sweep still reproduces. FATROP reports
+            one iteration more than its limit (``iterations``: a budget of 15 shows as 16).
         tol: solver convergence tolerance.
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
             under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
@@ -183,6 +189,7 @@ class MPCOptions:
     solver: str = "fatrop"
     fallback_solver: str = "ipopt"
     max_iter: int = 100
+    iteration_budget: int = 0
     tol: float = 1e-4
     jit: bool = field(default_factory=jit_default)
     time_budget_s: float = math.inf
@@ -214,7 +221,8 @@ class MPCOptions:
     safety_towards_margin_deg: float = SafetyFilter.towards_margin_deg
 
     def __post_init__(self) -> None:
-        for name in ("horizon_steps", "max_agents", "max_modes", "stage_rows", "static_slots", "max_iter"):
+        for name in ("horizon_steps", "max_agents", "max_modes", "stage_rows", "static_slots", "max_iter",
+                     "iteration_budget"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"MPCOptions.{name} must be an int, got {value!r}")

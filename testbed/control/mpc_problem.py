@@ -84,6 +84,8 @@ class ProblemShape:
         agent_constraint: ``disc`` (``‖p − a‖ ≥ d``) or ``halfplane`` (``n · (p − a) ≥ d`` with the unit
             normal ``n`` a parameter: linear, so the agent rows are convex).
         jit: compile the primary solver's functions to C (cached on disk; see the module docstring).
+        iteration_budget: 0 (off), or the primary solver's iteration limit, at which its last iterate is used
+            (``SolveResult.capped``): a real-time MPC's fixed budget, with the next step's warm start going on from it.
     """
 
     horizon_steps: int
@@ -95,12 +97,14 @@ class ProblemShape:
     tol: float = 1e-4
     agent_constraint: str = "disc"
     jit: bool = False
+    iteration_budget: int = 0
 
 
 @dataclass(frozen=True)
 class SolveResult:
     """One solver call. Attributes: ok, w (decision vector), iterations, status, seconds, solver, f (the objective
-    at ``w``; nan when the call failed)."""
+    at ``w``; nan when the call failed), capped (stopped at the shape's ``iteration_budget``: ``ok`` with the last,
+    unconverged iterate)."""
 
     ok: bool
     w: np.ndarray
@@ -109,6 +113,7 @@ class SolveResult:
     seconds: float
     solver: str
     f: float = float("nan")
+    capped: bool = False
 
 
 def _rk4(x: ca.SX, u: ca.SX, dt: float) -> ca.SX:
@@ -251,12 +256,15 @@ class MPCProblem:
         """One solver call; never raises for a numerical failure (``ok`` is False instead)."""
         t0 = time.perf_counter()
         w, f, ret, st = self._buffers[solver].solve(w0, p, lbx, ubx)
-        ok = ret == 0 and bool(st.get("success", False)) and bool(np.isfinite(w).all())
+        finite = ret == 0 and bool(np.isfinite(w).all())
+        ok = finite and bool(st.get("success", False))
         status = str(st.get("return_status", "")) if ret == 0 else "error: evaluation failed (NaN/inf in the NLP's functions)"
         iters = int(st.get("iter_count", -1)) if ret == 0 else -1
+        budget = self.shape.iteration_budget if solver == self.shape.solvers[0] else 0
+        capped = finite and not ok and budget > 0 and iters >= budget
         if ret != 0:
             w, f = np.full(self.n_w, np.nan), float("nan")
-        return SolveResult(ok, w, iters, status, time.perf_counter() - t0, solver, f)
+        return SolveResult(ok or capped, w, iters, status, time.perf_counter() - t0, solver, f, capped)
 
     def least_slacks(self, w0: np.ndarray, p: np.ndarray) -> np.ndarray:
         """``w0`` with every slack at the least value that meets its rows (the guess's own slacks ignored)."""
@@ -337,6 +345,7 @@ def _least_slack_function(w: ca.SX, p: ca.SX, cost: ca.SX, g: ca.SX, slack_idx: 
 
 def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dict:
     common: dict = {"print_time": False, "verbose_init": False}
+    max_iter = shape.iteration_budget if shape.iteration_budget and name == shape.solvers[0] else shape.max_iter
     if name == "fatrop":
         return {
             **common,
@@ -344,7 +353,7 @@ def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dic
             "structure_detection": "auto",
             "equality": equality,
             "debug": False,
-            "fatrop": {"print_level": 0, "max_iter": shape.max_iter, "tol": shape.tol, "mu_init": 1e-2, "bound_push": 1e-3},
+            "fatrop": {"print_level": 0, "max_iter": max_iter, "tol": shape.tol, "mu_init": 1e-2, "bound_push": 1e-3},
         }
     if name == "ipopt":
         return {
@@ -352,7 +361,7 @@ def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dic
             "ipopt": {
                 "print_level": 0,
                 "sb": "yes",
-                "max_iter": shape.max_iter,
+                "max_iter": max_iter,
                 "tol": shape.tol,
                 "acceptable_tol": 10 * shape.tol,
                 "acceptable_iter": 5,

@@ -224,7 +224,7 @@ def test_load_controller_builds_options_from_scenario_options():
     "field, value",
     [("horizon_steps", 2), ("step_s", 0.0), ("safety_margin_m", -0.1), ("max_modes", 0), ("w_slack", 0.0),
      ("solver", "qrqp"), ("fallback_solver", "osqp"), ("horizon_steps", 20.0), ("min_mode_probability", float("nan")),
-     ("mode_selection", "spread"), ("agent_constraint", "cone")],
+     ("mode_selection", "spread"), ("agent_constraint", "cone"), ("iteration_budget", -1), ("iteration_budget", 2.0)],
 )  # fmt: skip
 def test_options_validated(field, value):
     with pytest.raises(ValueError, match=field):
@@ -478,3 +478,41 @@ def test_brake_start_runs_with_every_row_layout(options):
     slot): the brake start must run and reach the goal in each."""
     result = cases.run_case(cases.escort_case(), MPCController(brake_start=True, **options))
     assert result.reached_goal() and result.stats["failures"] == 0
+
+
+def test_an_iteration_budget_drives_on_from_capped_iterates_where_max_iter_would_fail():
+    # 3 iterations are far too few to converge from any warm start, so nearly every solve stops at the limit. As
+    # ``max_iter`` that is a failure (the IPOPT fallback rescues it); as ``iteration_budget`` the capped iterate is the
+    # plan, the next step goes on from it, and the robot still passes the head-on walker and arrives.
+    budget = cases.run_case(cases.head_on_case("cv"), MPCController(MPCOptions(iteration_budget=3, jit=False)))
+    capped_as_failure = cases.run_case(cases.head_on_case("cv"), MPCController(MPCOptions(max_iter=3, jit=False)))
+    steps = budget.stats["steps"]
+    assert budget.stats["capped"] > steps / 2 and budget.stats["failures"] == 0
+    assert budget.stats["used"]["ipopt"] == 0 and budget.stats["fallbacks"] == 0
+    # the shifted guess's solve and at most the braking guess's, each FATROP's count: its limit + 1 (its start)
+    assert max(budget.stats["iterations"]) <= 2 * (3 + 1)
+    assert budget.reached_goal() and budget.surface_distance().min() > 0.0
+    assert capped_as_failure.stats["capped"] == 0 and capped_as_failure.stats["failures"] > steps / 2
+
+
+def test_the_budget_caps_the_primary_solver_only():
+    from dataclasses import replace
+
+    from testbed.bench.mpc import recorded_nlps
+
+    shape, record = recorded_nlps(5, 3, {"jit": False}, seeds=1, solves=3)
+    problem = get_problem(replace(shape, iteration_budget=2, solvers=("fatrop", "ipopt")))
+    w0, p, lbx, ubx = record[0]
+    fatrop, ipopt = problem.solve("fatrop", w0, p, lbx, ubx), problem.solve("ipopt", w0, p, lbx, ubx)
+    assert fatrop.ok and fatrop.capped and fatrop.iterations == 2 + 1 and np.isfinite(fatrop.w).all()
+    assert ipopt.ok and not ipopt.capped and ipopt.iterations > 2  # the fallback keeps max_iter and converges
+
+
+def test_bench_budget_reports_each_budget_beside_the_converged_mpc():
+    from testbed.bench.mpc import bench_budget
+
+    out = bench_budget((2,), n_agents=5, seeds=1, solves=4, rounds=1, jit=False)
+    assert set(out["closed_loop"]) == {"0", "2"} and out["closed_loop"]["0"]["capped_share"] == 0.0
+    assert out["closed_loop"]["2"]["capped_share"] > 0.5 and out["closed_loop"]["2"]["iterations_p95"] <= 2 * (2 + 1)
+    same = out["same_nlps"]["2"]
+    assert 0 < same["capped"] <= same["solves"] and same["first_control_off_p90"] >= same["first_control_off_p50"] > 0
