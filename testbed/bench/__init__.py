@@ -176,7 +176,7 @@ def run_bench(parts: list[str], data=None, quick: bool = False) -> dict:
         # the compiled solver on the default MPC's own NLPs (a one-off ~35 s compile per machine, then cached)
         out["mpc_jit"] = {"skipped": "--quick"} if quick else bench_jit()
         # the real-time MPC's iteration budget against solving to convergence (README "Solve times")
-        out["mpc_budget"] = {"skipped": "--quick"} if quick else bench_budget()
+        out["mpc_budget"] = {"skipped": "--quick"} if quick else [bench_budget(n_modes=m) for m in (3, 5)]
     if "episodes" in parts:
         out["episodes"] = bench_episodes(root, quick)
     if "sweep" in parts:

@@ -65,9 +65,10 @@ class _FanCase(Case):
 def _bench_options(n_agents: int, n_modes: int, solver: str, options: dict) -> MPCOptions:
     """The bench's MPC: one solver alone (no fallback), every slot filled, and the row's own agents × modes;
     uncompiled unless ``options`` says ``jit`` (the table's ~30 shapes would each compile once; ``bench_jit`` times
-    the default shape both ways)."""
+    the default shape both ways), and solved to convergence unless ``options`` sets an ``iteration_budget``
+    (``bench_budget`` times the default budget against convergence)."""
     return MPCOptions.from_dict({"fallback_solver": "none", "time_budget_s": 10.0, "min_mode_probability": 0.0,
-                                 "consider_radius_m": 1e3, "jit": False, **options,
+                                 "consider_radius_m": 1e3, "jit": False, "iteration_budget": 0, **options,
                                  "max_agents": n_agents, "max_modes": n_modes, "solver": solver})
 
 

@@ -86,6 +86,7 @@ class ProblemShape:
         jit: compile the primary solver's functions to C (cached on disk; see the module docstring).
         iteration_budget: 0 (off), or the primary solver's iteration limit, at which its last iterate is used
             (``SolveResult.capped``): a real-time MPC's fixed budget, with the next step's warm start going on from it.
+            ``max_iter`` stays the limit at which a solve fails, so a budget above it is never reached.
     """
 
     horizon_steps: int
@@ -260,8 +261,8 @@ class MPCProblem:
         ok = finite and bool(st.get("success", False))
         status = str(st.get("return_status", "")) if ret == 0 else "error: evaluation failed (NaN/inf in the NLP's functions)"
         iters = int(st.get("iter_count", -1)) if ret == 0 else -1
-        budget = self.shape.iteration_budget if solver == self.shape.solvers[0] else 0
-        capped = finite and not ok and budget > 0 and iters >= budget
+        budget = _budget(self.shape, solver)
+        capped = finite and not ok and 0 < budget <= self.shape.max_iter and iters >= budget
         if ret != 0:
             w, f = np.full(self.n_w, np.nan), float("nan")
         return SolveResult(ok or capped, w, iters, status, time.perf_counter() - t0, solver, f, capped)
@@ -343,9 +344,14 @@ def _least_slack_function(w: ca.SX, p: ca.SX, cost: ca.SX, g: ca.SX, slack_idx: 
     return ca.Function("least_slacks", [w, p], [ca.substitute(cost, slacks, need), need])
 
 
+def _budget(shape: ProblemShape, solver: str) -> int:
+    """The iteration budget of ``solver`` in this shape: the primary solver's, 0 (none) for the fallback."""
+    return shape.iteration_budget if solver == shape.solvers[0] else 0
+
+
 def _solver_options(name: str, shape: ProblemShape, equality: list[bool]) -> dict:
     common: dict = {"print_time": False, "verbose_init": False}
-    max_iter = shape.iteration_budget if shape.iteration_budget and name == shape.solvers[0] else shape.max_iter
+    max_iter = min(shape.max_iter, _budget(shape, name) or shape.max_iter)
     if name == "fatrop":
         return {
             **common,
