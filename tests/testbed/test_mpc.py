@@ -409,11 +409,11 @@ def test_brake_start_lets_a_crossing_pedestrian_pass_instead_of_racing_it():
     """Session 13's SDD escorts, made analytic (``cases.escort_case``): a pedestrian crosses just ahead at the robot's
     pace under a fan of equally likely modes. Warm-started from its shifted plan alone, the MPC races it and is carried
     ~3 m off its route; solving from a braking guess as well, where the shifted plan's solve ends above it, lets it
-    pass, keeps further from it and arrives sooner. Both solved to convergence, as when brake_start was chosen; the
-    default MPC (with its iteration budget) lets the pedestrian pass in the same way."""
+    pass, keeps further from it and arrives sooner. Both solved to convergence, as when brake_start was chosen; a
+    real-time MPC (session 20's iteration budget of 15) lets the pedestrian pass in the same way."""
     default = cases.run_case(cases.escort_case(), MPCController(brake_start=False, iteration_budget=0))
     braking_too = cases.run_case(cases.escort_case(), MPCController(brake_start=True, iteration_budget=0))
-    budgeted = cases.run_case(cases.escort_case(), MPCController())
+    budgeted = cases.run_case(cases.escort_case(), MPCController(iteration_budget=15))
     assert budgeted.robot[:, 0].max() < 5.5 and abs(budgeted.times[-1] - braking_too.times[-1]) <= 0.3
     assert np.nanmin(budgeted.surface_distance()) > np.nanmin(default.surface_distance()) + 0.3
     assert default.reached_goal() and braking_too.reached_goal()
@@ -486,7 +486,7 @@ def test_brake_start_runs_with_every_row_layout(options):
 
 def test_an_iteration_budget_drives_on_from_capped_iterates_where_max_iter_would_fail():
     # 3 iterations are far too few to converge from any warm start, so nearly every solve stops at the limit. As
-    # ``max_iter`` (below the default budget) that is a failure (the IPOPT fallback rescues it); as
+    # ``max_iter`` that is a failure (the IPOPT fallback rescues it); as
     # ``iteration_budget`` the capped iterate is the plan, the next step goes on from it, and the robot still passes
     # the head-on walker and arrives.
     budget = cases.run_case(cases.head_on_case("cv"), MPCController(MPCOptions(iteration_budget=3, jit=False)))
