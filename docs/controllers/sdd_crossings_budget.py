@@ -1,7 +1,7 @@
 """The headline crossings with a real-time MPC: FATROP stopped at ``iteration_budget`` iterations and its last iterate
 used (``MPCOptions.iteration_budget``; 0 solves to convergence, up to ``max_iter`` = 100, as the MPC did until
 session 20). Session 20's check, on the non-test videos, of what the budget that bounds the bench's p95 costs the
-closed loop, and its headline run before 15 became the default. The budget is read from
+closed loop, and its one headline run (docs/controllers/session20/: not adopted). The budget is read from
 ``LOOPCAST_ITERATION_BUDGET`` (default 15), so one file serves each budget tried: 0 runs the converged MPC.
 
     LOOPCAST_ITERATION_BUDGET=15 testbed run docs/controllers/sdd_crossings_budget.py --episodes 20 --forecaster \\

@@ -118,7 +118,9 @@ class MPCOptions:
             that reaches it is used as it stands (its last iterate, counted in ``stats['capped']``), its first step
             checked by the safety filter like any other, and the next step warm-starts from it. This bounds the
             solve time by the iteration count rather than the wall clock, so a sweep still reproduces. FATROP reports
-            one iteration more than its limit (``iterations``: a budget of 15 shows as 16).
+            one iteration more than its limit (``iterations``: a budget of 15 shows as 16). Off by default: a budget
+            of 15 meets 10 ms at p95 but costs arrivals, as capped plans cut into discs and the brake acts more
+            (docs/controllers/session20/).
         tol: solver convergence tolerance.
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
             under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
