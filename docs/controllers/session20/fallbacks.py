@@ -12,8 +12,6 @@ from __future__ import annotations
 import json
 import sys
 
-import numpy as np
-
 from testbed.runs.results import read_records
 
 COUNTS = ("infeasible_steps", "solver_failures", "fallback_steps")
@@ -24,8 +22,8 @@ def by_episode(run: str) -> dict[tuple[str, str], object]:
 
 
 def totals(records: list) -> dict[str, int]:
-    out = {name: int(sum(np.sum(getattr(r, name)) for r in records)) for name in COUNTS}
-    out["steps"] = int(sum(len(r.times_s) for r in records))
+    out = {name: sum(getattr(r, name) for r in records) for name in COUNTS}
+    out["steps"] = sum(len(r.commands) for r in records)  # the steps the report's fallback_rate divides by
     return out
 
 
