@@ -145,18 +145,21 @@ def bench_budget(budgets: Iterable[int] = (15, 20), n_agents: int = 20, n_modes:
     ``rounds`` times over ``seeds`` crowds so a change of the box's speed hits them alike. ``same_nlps``: the
     converged MPC's own NLPs solved again under each budget, and how far a capped solve's first control (a, α)
     lies from the converged one's: what the budget gives up, on identical inputs. ``jit``: compiled (the default
-    MPC's build; each budget is a shape of its own, compiled once per machine)."""
-    budgets = [0, *budgets]
-    steps: dict[int, dict[str, list]] = {b: {"ms": [], "iterations": [], "capped": []} for b in budgets}
+    MPC's build; each budget is a shape of its own, compiled once per machine). A budget's steps include the capped
+    plans solved on because they cut in (``finish_capped_cuts``, on by default; ``finished_share``), and
+    ``infeasible_share`` counts the steps the brake still took for a plan that cut in."""
+    budgets, shares = [0, *budgets], ("capped", "finished", "infeasible")
+    steps: dict[int, dict[str, list]] = {b: {"ms": [], "iterations": []} | {k: [] for k in shares} for b in budgets}
     for _ in range(rounds):
         for b in budgets:
             for seed in range(seeds):
                 st, _ = solver_run(n_agents, n_modes, "fatrop", solves, seed, {"jit": jit, "iteration_budget": b})
                 steps[b]["ms"] += st["solve_times_ms"]
                 steps[b]["iterations"] += st["iterations"]
-                steps[b]["capped"].append(st["capped"])
-    closed = {str(b): _times(v["ms"]) | {"iterations_p95": float(np.percentile(v["iterations"], 95)),
-                                          "capped_share": sum(v["capped"]) / len(v["ms"])} for b, v in steps.items()}
+                for key in shares:
+                    steps[b][key].append(st[key])
+    closed = {str(b): _times(v["ms"]) | {"iterations_p95": float(np.percentile(v["iterations"], 95))}
+              | {f"{key}_share": sum(v[key]) / len(v["ms"]) for key in shares} for b, v in steps.items()}
     shape, record = recorded_nlps(n_agents, n_modes, {"jit": jit}, seeds, solves)
     converged = get_problem(shape)
     same = {}

@@ -21,7 +21,8 @@ Per step (``act``):
    braking guess is solved as well when the first solve failed or ended above the braking guess's
    :meth:`MPCProblem.merit` (its objective with the slacks just meeting the rows), and the lower objective
    wins. Where the way is clear the shifted plan's objective is far below a standing robot's, so most steps
-   solve once;
+   solve once. With an ``iteration_budget`` (a real-time MPC, off by default) a capped plan is used as it stands,
+   unless its first step cuts into a disc: then it is solved on without the budget (``finish_capped_cuts``);
 4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
    the agents' discs apart (``infeasible_slack_m``), brake along the previous plan: decelerate
    at the acceleration limit with the previous plan's turn rate. Counted in ``stats``;
@@ -46,6 +47,7 @@ position (better conditioning far from the image origin).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -80,6 +82,7 @@ class MPCController(PathTracking):
                                   o.agent_constraint, o.jit, o.iteration_budget)
         self.t_s = o.step_s * np.arange(1, o.horizon_steps + 1)
         self._problem: MPCProblem | None = None
+        self._finishing: MPCProblem | None = None
         self.limits = RobotLimits()
         self.dt_s = 0.1
         self._init_path_tracking()
@@ -91,6 +94,8 @@ class MPCController(PathTracking):
     def reset(self, scenario: "Scenario", scene: "Scene") -> None:
         o = self.options
         self.problem  # build (or fetch from the cache) before the first step
+        if o.iteration_budget and o.finish_capped_cuts:
+            self.finishing_problem
         self.limits = scenario.robot
         self.dt_s = float(scenario.dt_s)
         self.goal = np.asarray(scenario.goal, dtype=float)
@@ -103,7 +108,7 @@ class MPCController(PathTracking):
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
-        state["_problem"] = None  # CasADi solvers stay in their process; rebuilt (cached) on first use
+        state["_problem"] = state["_finishing"] = None  # CasADi solvers stay in their process; rebuilt (cached) on first use
         return state
 
     @property
@@ -111,6 +116,13 @@ class MPCController(PathTracking):
         if self._problem is None:
             self._problem = get_problem(self.shape)
         return self._problem
+
+    @property
+    def finishing_problem(self) -> MPCProblem:
+        """The same NLP without the iteration budget (``finish_capped_cuts``): cached apart, built on first use."""
+        if self._finishing is None:
+            self._finishing = get_problem(replace(self.shape, iteration_budget=0))
+        return self._finishing
 
     def _reset_state(self) -> None:
         self._tracker.reset()
@@ -137,6 +149,7 @@ class MPCController(PathTracking):
             "brake_solves": 0,
             "brake_starts": 0,
             "capped": 0,
+            "finished": 0,
             "used": {"fatrop": 0, "ipopt": 0, "brake": 0},
             "build_s": self._problem.build_s if self._problem else None,
         }
@@ -148,7 +161,7 @@ class MPCController(PathTracking):
         and over-budget ones among them), the fallback rate, ``used``: how many steps' commands came from each solver
         or from the brake, and with ``brake_start`` the second solves from the braking guess (``brake_solves``) and how
         many of them won (``brake_starts``), and with an ``iteration_budget`` the steps whose plan was a capped
-        iterate (``capped``)."""
+        iterate (``capped``) and the capped plans solved on because they cut in (``finished``, ``finish_capped_cuts``)."""
         s = dict(self._stats)
         s["solve_times_ms"] = list(s["solve_times_ms"])
         s["used"] = dict(s["used"])
@@ -211,10 +224,10 @@ class MPCController(PathTracking):
 
         if sol.ok:
             self._stats["capped"] += sol.capped
+            infeasible = self._cuts_in(sol.w, context)
             w = sol.w.copy()
             w[prob.x_idx[:, 0]] += origin[0]
             w[prob.x_idx[:, 1]] += origin[1]
-            infeasible = _cuts_deeper(w[prob.x_idx[1, :2]], robot[:2], slots, o.infeasible_slack_m)
             late = elapsed > o.time_budget_s
             self._prev, self._prev_time = w, observation.time_s  # even a late/infeasible plan warm-starts the next step
             self._cold_next = False
@@ -234,23 +247,33 @@ class MPCController(PathTracking):
         """(every solver call of the step, the one whose plan is used); module docstring, step 3. ``nlp`` is (w0, p)
         of the shifted (or cold) guess, ``context`` the step's (robot, origin, carrot, heading, slots). With
         ``brake_start``, the braking guess is solved too when the first solve failed or ended above what the braking
-        guess scores as it stands (its merit); the lower objective is kept."""
+        guess scores as it stands (its merit); the lower objective is kept. With ``finish_capped_cuts``, a capped plan
+        that cuts in is then solved on without the budget."""
         o, prob = self.options, self.problem
         w0, p = nlp
         calls = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
-        sol = calls[0]
+        sol, p_sol = calls[0], p
         if o.brake_start and not (self._prev is None or self._cold_next):
             w0_brake, p_brake = self._nlp_from(self._brake_guess(context[0]), *context)
             if not sol.ok or sol.f > prob.merit(w0_brake, p_brake):
                 self._stats["brake_solves"] += 1
                 calls.append(prob.solve(o.solver, w0_brake, p_brake, self._lbx, self._ubx))
                 if calls[-1].ok and not (sol.ok and sol.f <= calls[-1].f):
-                    sol = calls[-1]
+                    sol, p_sol = calls[-1], p_brake
                     self._stats["brake_starts"] += 1
         if not sol.ok and o.fallback_solver not in ("none", o.solver):
             calls.append(prob.solve(o.fallback_solver, w0, p, self._lbx, self._ubx))
             sol = calls[-1]
+        if sol.capped and o.finish_capped_cuts and self._cuts_in(sol.w, context):
+            self._stats["finished"] += 1
+            calls.append(self.finishing_problem.solve(o.solver, sol.w, p_sol, self._lbx, self._ubx))
+            sol = calls[-1] if calls[-1].ok else sol
         return calls, sol
+
+    def _cuts_in(self, w: np.ndarray, context: tuple) -> bool:
+        """Whether the solve-frame plan ``w``'s first step cuts deeper into a likely mode's disc (:func:`_cuts_deeper`)."""
+        robot, origin, slots = context[0], context[1], context[4]
+        return _cuts_deeper(w[self.problem.x_idx[1, :2]] + origin, robot[:2], slots, self.options.infeasible_slack_m)
 
     # ---------------------------------------------------------------- helpers
     def _nlp_from(self, guess: np.ndarray, robot: np.ndarray, origin: np.ndarray, carrot: np.ndarray,

@@ -121,6 +121,11 @@ class MPCOptions:
             one iteration more than its limit (``iterations``: a budget of 15 shows as 16). Off by default: a budget
             of 15 meets 10 ms at p95 but costs arrivals, as capped plans cut into discs and the brake acts more
             (docs/controllers/session20/).
+        finish_capped_cuts: with an ``iteration_budget``, a capped plan whose first step cuts deeper into a likely
+            mode's disc (where the brake would act, ``infeasible_slack_m``) is solved on from its iterate, to
+            convergence within ``max_iter``, before the brake is considered (``stats['finished']``). Session 20 found
+            the budget's lost arrivals there: a solve stopped with the plan still inside a newly forecast mode's disc.
+            Few steps take this path, so the budget's bound on the p95 should hold (``testbed bench --mpc``).
         tol: solver convergence tolerance.
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
             under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
@@ -192,6 +197,7 @@ class MPCOptions:
     fallback_solver: str = "ipopt"
     max_iter: int = 100
     iteration_budget: int = 0
+    finish_capped_cuts: bool = True
     tol: float = 1e-4
     jit: bool = field(default_factory=jit_default)
     time_budget_s: float = math.inf
@@ -228,7 +234,7 @@ class MPCOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"MPCOptions.{name} must be an int, got {value!r}")
-        for name in ("jit", "safety_filter", "brake_start"):  # a string such as "false" would otherwise count as True
+        for name in ("jit", "safety_filter", "brake_start", "finish_capped_cuts"):  # a string such as "false" would otherwise count as True
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"MPCOptions.{name} must be True or False, got {getattr(self, name)!r}")
         check_ranges(self, _RANGES)

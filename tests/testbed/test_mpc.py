@@ -489,7 +489,8 @@ def test_an_iteration_budget_drives_on_from_capped_iterates_where_max_iter_would
     # ``max_iter`` that is a failure (the IPOPT fallback rescues it); as
     # ``iteration_budget`` the capped iterate is the plan, the next step goes on from it, and the robot still passes
     # the head-on walker and arrives.
-    budget = cases.run_case(cases.head_on_case("cv"), MPCController(MPCOptions(iteration_budget=3, jit=False)))
+    budget = cases.run_case(cases.head_on_case("cv"),
+                            MPCController(MPCOptions(iteration_budget=3, finish_capped_cuts=False, jit=False)))
     capped_as_failure = cases.run_case(cases.head_on_case("cv"), MPCController(MPCOptions(max_iter=3, jit=False)))
     steps = budget.stats["steps"]
     assert budget.stats["capped"] > steps / 2 and budget.stats["failures"] == 0
@@ -498,6 +499,21 @@ def test_an_iteration_budget_drives_on_from_capped_iterates_where_max_iter_would
     assert max(budget.stats["iterations"]) <= 2 * (3 + 1)
     assert budget.reached_goal() and budget.surface_distance().min() > 0.0
     assert capped_as_failure.stats["capped"] == 0 and capped_as_failure.stats["failures"] > steps / 2
+
+
+def test_a_capped_plan_that_cuts_into_a_disc_is_solved_on_instead_of_braking():
+    # session 20: under a budget the brake acted where a solve stopped with its first step still inside a newly
+    # forecast mode's disc. In the escort case (a walker fanning out across the robot's way) a budget of 3 brakes on
+    # 11 such steps; solved on without the budget, those plans clear the discs and the brake is not needed.
+    def run(finish: bool):
+        options = MPCOptions(iteration_budget=3, finish_capped_cuts=finish, jit=False)
+        return cases.run_case(cases.escort_case(), MPCController(options))
+
+    braking, finishing = run(False), run(True)
+    assert braking.stats["finished"] == 0 and braking.stats["infeasible"] >= 5
+    assert finishing.stats["finished"] >= 1 and finishing.stats["infeasible"] < braking.stats["infeasible"] / 2
+    assert max(finishing.stats["iterations"]) > 2 * (3 + 1)  # the finishing solve ran past the budget
+    assert finishing.reached_goal() and np.nanmin(finishing.surface_distance()) > 0.5
 
 
 def test_the_budget_caps_the_primary_solver_only():
