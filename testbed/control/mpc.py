@@ -21,8 +21,9 @@ Per step (``act``):
    braking guess is solved as well when the first solve failed or ended above the braking guess's
    :meth:`MPCProblem.merit` (its objective with the slacks just meeting the rows), and the lower objective
    wins. Where the way is clear the shifted plan's objective is far below a standing robot's, so most steps
-   solve once. With an ``iteration_budget`` (a real-time MPC, off by default) a capped plan is used as it stands,
-   unless its first step cuts into a disc: then it is solved on without the budget (``finish_capped_cuts``);
+   solve once. FATROP stops at ``iteration_budget`` iterations (15; a real-time MPC, since session 21) and a capped
+   plan is used as it stands, unless its first step cuts into a disc: then it is solved on without the budget
+   (``finish_capped_cuts``);
 4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
    the agents' discs apart (``infeasible_slack_m``), brake along the previous plan: decelerate
    at the acceleration limit with the previous plan's turn rate. Counted in ``stats``;

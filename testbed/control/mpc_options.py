@@ -114,18 +114,20 @@ class MPCOptions:
         solver: primary NLP solver, ``fatrop`` (default, fastest here) or ``ipopt``.
         fallback_solver: tried when the primary one fails: ``ipopt``, ``fatrop`` or ``none``.
         max_iter: iteration limit of each solver; a solve that reaches it failed (the fallback solver is tried).
-        iteration_budget: 0 (off, the default) or the primary solver's iteration limit in a real-time MPC: a solve
-            that reaches it is used as it stands (its last iterate, counted in ``stats['capped']``), its first step
-            checked by the safety filter like any other, and the next step warm-starts from it. This bounds the
-            solve time by the iteration count rather than the wall clock, so a sweep still reproduces. FATROP reports
-            one iteration more than its limit (``iterations``: a budget of 15 shows as 16). Off by default: a budget
-            of 15 meets 10 ms at p95 but costs arrivals, as capped plans cut into discs and the brake acts more
-            (docs/controllers/session20/).
+        iteration_budget: the primary solver's iteration limit in a real-time MPC (15, the default since session
+            21), or 0: solve to convergence (``max_iter``), as until session 20. A solve that reaches the budget is
+            used as it stands (its last iterate, counted in ``stats['capped']``), its first step checked by the
+            safety filter like any other, and the next step warm-starts from it. This bounds the solve time by the
+            iteration count rather than the wall clock, so a sweep still reproduces. FATROP reports one iteration
+            more than its limit (``iterations``: a budget of 15 shows as 16). Alone it cost arrivals, as capped plans
+            cut into discs and the brake acted more (session 20); with ``finish_capped_cuts`` the brake acts as
+            often as converged (docs/controllers/session21/).
         finish_capped_cuts: with an ``iteration_budget``, a capped plan whose first step cuts deeper into a likely
             mode's disc (where the brake would act, ``infeasible_slack_m``) is solved on from its iterate, to
             convergence within ``max_iter``, before the brake is considered (``stats['finished']``). Session 20 found
             the budget's lost arrivals there: a solve stopped with the plan still inside a newly forecast mode's disc.
-            Few steps take this path, so the budget's bound on the p95 should hold (``testbed bench --mpc``).
+            Few steps take this path (under 1 % of the dev crossings' steps), so the budget's bound on the p95
+            holds (``testbed bench --mpc``).
         tol: solver convergence tolerance.
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
             under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
@@ -196,7 +198,7 @@ class MPCOptions:
     solver: str = "fatrop"
     fallback_solver: str = "ipopt"
     max_iter: int = 100
-    iteration_budget: int = 0
+    iteration_budget: int = 15
     finish_capped_cuts: bool = True
     tol: float = 1e-4
     jit: bool = field(default_factory=jit_default)
