@@ -1,12 +1,13 @@
-"""The headline crossings with a real-time MPC: FATROP stopped at ``iteration_budget`` iterations and its last iterate
-used (``MPCOptions.iteration_budget``; 0 solves to convergence, up to ``max_iter`` = 100, as the MPC did until
-session 20). Session 20's check, on the non-test videos, of what the budget that bounds the bench's p95 costs the
-closed loop, and its one headline run (docs/controllers/session20/: not adopted). The budget is read from
-``LOOPCAST_ITERATION_BUDGET`` (default 15), so one file serves each budget tried: 0 runs the converged MPC.
+"""The headline crossings with a chosen FATROP iteration budget (``MPCOptions.iteration_budget``; 0 solves to
+convergence, up to ``max_iter`` = 100, as the MPC did until session 20). Session 20 ran the budget alone on the
+non-test videos and once on the headline (docs/controllers/session20/: not adopted then); since session 21 the
+default is 15 with ``finish_capped_cuts`` (docs/controllers/session21/), so ``LOOPCAST_ITERATION_BUDGET=0`` now runs
+the converged MPC of sessions 14-20. The budget is read from ``LOOPCAST_ITERATION_BUDGET`` (default 15, as the default
+MPC), so one file serves each budget tried.
 
-    LOOPCAST_ITERATION_BUDGET=15 testbed run docs/controllers/sdd_crossings_budget.py --episodes 20 --forecaster \\
+    LOOPCAST_ITERATION_BUDGET=0 testbed run docs/controllers/sdd_crossings_budget.py --episodes 20 --forecaster \\
         oracle cv-noise oracle-dense --scene deathCircle_2 deathCircle_4 gates_4 gates_5 gates_6 gates_7 gates_8 \\
-        hyang_7 hyang_9 nexus_3 nexus_4 --workers 2 --out runs/dev_budget15
+        hyang_7 hyang_9 nexus_3 nexus_4 --workers 2 --out runs/dev_converged
 """
 
 from __future__ import annotations

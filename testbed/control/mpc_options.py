@@ -126,8 +126,8 @@ class MPCOptions:
             mode's disc (where the brake would act, ``infeasible_slack_m``) is solved on from its iterate, to
             convergence within ``max_iter``, before the brake is considered (``stats['finished']``). Session 20 found
             the budget's lost arrivals there: a solve stopped with the plan still inside a newly forecast mode's disc.
-            Few steps take this path (under 1 % of the dev crossings' steps), so the budget's bound on the p95
-            holds (``testbed bench --mpc``).
+            Few steps take this path, so the budget's bound on the p95 holds (``testbed bench --mpc``,
+            docs/controllers/session21/loop_times.py).
         tol: solver convergence tolerance.
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
             under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
