@@ -120,8 +120,8 @@ class MPCOptions:
             safety filter like any other, and the next step warm-starts from it. This bounds the solve time by the
             iteration count rather than the wall clock, so a sweep still reproduces. FATROP reports one iteration
             more than its limit (``iterations``: a budget of 15 shows as 16). Alone it cost arrivals, as capped plans
-            cut into discs and the brake acted more (session 20); with ``finish_capped_cuts`` the brake acts as
-            often as converged (docs/controllers/session21/).
+            cut into discs and the brake acted more (session 20); with ``finish_capped_cuts`` the brake acts about
+            as often as converged (+3-9 % on the dev videos, docs/controllers/session21/).
         finish_capped_cuts: with an ``iteration_budget``, a capped plan whose first step cuts deeper into a likely
             mode's disc (where the brake would act, ``infeasible_slack_m``) is solved on from its iterate, to
             convergence within ``max_iter``, before the brake is considered (``stats['finished']``). Session 20 found
@@ -236,7 +236,8 @@ class MPCOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"MPCOptions.{name} must be an int, got {value!r}")
-        for name in ("jit", "safety_filter", "brake_start", "finish_capped_cuts"):  # a string such as "false" would otherwise count as True
+        # a string such as "false" would otherwise count as True
+        for name in ("jit", "safety_filter", "brake_start", "finish_capped_cuts"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"MPCOptions.{name} must be True or False, got {getattr(self, name)!r}")
         check_ranges(self, _RANGES)
