@@ -109,8 +109,7 @@ class MPCController(PathTracking):
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
-        # CasADi solvers stay in their process; rebuilt (cached) on first use
-        state["_problem"] = state["_finishing"] = None
+        state["_problem"] = state["_finishing"] = None  # CasADi solvers stay in-process; rebuilt (cached) on use
         return state
 
     @property
@@ -163,8 +162,7 @@ class MPCController(PathTracking):
         and over-budget ones among them), the fallback rate, ``used``: how many steps' commands came from each solver
         or from the brake, and with ``brake_start`` the second solves from the braking guess (``brake_solves``) and how
         many of them won (``brake_starts``), and with an ``iteration_budget`` the steps whose plan was a capped
-        iterate (``capped``) and the capped plans solved on because they cut in (``finished``,
-        ``finish_capped_cuts``)."""
+        iterate (``capped``) and the capped plans solved on as they cut in (``finished``, ``finish_capped_cuts``)."""
         s = dict(self._stats)
         s["solve_times_ms"] = list(s["solve_times_ms"])
         s["used"] = dict(s["used"])
@@ -274,8 +272,7 @@ class MPCController(PathTracking):
         return calls, sol
 
     def _cuts_in(self, w: np.ndarray, context: tuple) -> bool:
-        """Whether the solve-frame plan ``w``'s first step cuts deeper into a likely mode's disc
-        (:func:`_cuts_deeper`)."""
+        """Whether solve-frame plan ``w``'s first step cuts deeper into a likely disc (:func:`_cuts_deeper`)."""
         robot, origin, slots = context[0], context[1], context[4]
         return _cuts_deeper(w[self.problem.x_idx[1, :2]] + origin, robot[:2], slots, self.options.infeasible_slack_m)
 
