@@ -22,8 +22,9 @@ Per step (``act``):
    :meth:`MPCProblem.merit` (its objective with the slacks just meeting the rows), and the lower objective
    wins. Where the way is clear the shifted plan's objective is far below a standing robot's, so most steps
    solve once. FATROP stops at ``iteration_budget`` iterations (15; a real-time MPC, since session 21) and a capped
-   plan is used as it stands, unless its first step cuts into a disc: then it is solved on without the budget
-   (``finish_capped_cuts``);
+   plan is used as it stands, unless its first step cuts into a disc (``finish_capped_cuts``) or the safety filter
+   (step 5) would override its command (``finish_capped_overrides``, session 22): then it is solved on without the
+   budget;
 4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
    the agents' discs apart (``infeasible_slack_m``), brake along the previous plan: decelerate
    at the acceleration limit with the previous plan's turn rate. Counted in ``stats``;
@@ -49,13 +50,14 @@ position (better conditioning far from the image origin).
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from testbed.control.base import ControlObservation, ControllerStats, Forecast
 from testbed.control.path_tracking import PathTracking
 from testbed.control.mpc_options import MPCOptions
+from testbed.control.halfplanes import swept_halfplanes
 from testbed.control.mpc_problem import WEIGHT_NAMES, MPCProblem, ProblemShape, SolveResult, get_problem
 from testbed.control.rollout import rollout
 from testbed.control.safety import SafetyFilter
@@ -95,7 +97,7 @@ class MPCController(PathTracking):
     def reset(self, scenario: "Scenario", scene: "Scene") -> None:
         o = self.options
         self.problem  # build (or fetch from the cache) before the first step
-        if o.iteration_budget and o.finish_capped_cuts:
+        if o.iteration_budget and (o.finish_capped_cuts or o.finish_capped_overrides):
             self.finishing_problem
         self.limits = scenario.robot
         self.dt_s = float(scenario.dt_s)
@@ -151,6 +153,7 @@ class MPCController(PathTracking):
             "brake_starts": 0,
             "capped": 0,
             "finished": 0,
+            "finished_overrides": 0,
             "used": {"fatrop": 0, "ipopt": 0, "brake": 0},
             "build_s": self._problem.build_s if self._problem else None,
         }
@@ -162,7 +165,8 @@ class MPCController(PathTracking):
         and over-budget ones among them), the fallback rate, ``used``: how many steps' commands came from each solver
         or from the brake, and with ``brake_start`` the second solves from the braking guess (``brake_solves``) and how
         many of them won (``brake_starts``), and with an ``iteration_budget`` the steps whose plan was a capped
-        iterate (``capped``) and the capped plans solved on as they cut in (``finished``, ``finish_capped_cuts``)."""
+        iterate (``capped``) and the capped plans solved on (``finished``: as they cut in, or, ``finished_overrides``,
+        as the safety filter would override them)."""
         s = dict(self._stats)
         s["solve_times_ms"] = list(s["solve_times_ms"])
         s["used"] = dict(s["used"])
@@ -190,14 +194,22 @@ class MPCController(PathTracking):
         braked = self._stats["fallbacks"]
         if self.path is not None and self._detour_if_stuck(observation):
             self._cold_next = True  # the shifted old plan heads into the blockage: start on the detour
-        command = self._solve_step(observation, forecast)
-        command, override = self.safety.filter(command, observation, forecast, self.limits, self.dt_s,
-                                               *self._tracker.update(observation, self.dt_s))
+        seen = self._tracker.update(observation, self.dt_s)  # (first sight, jitter): once per step
+        checked: dict[tuple[float, float], tuple[tuple[float, float], str]] = {}
+
+        def filtered(cmd: tuple[float, float]) -> tuple[tuple[float, float], str]:
+            if cmd not in checked:  # a capped plan's command checked in the solve is not checked again
+                checked[cmd] = self.safety.filter(cmd, observation, forecast, self.limits, self.dt_s, *seen)
+            return checked[cmd]
+
+        command = self._solve_step(observation, forecast, lambda cmd: bool(filtered(cmd)[1]))
+        command, override = filtered(command)
         self._stats["safety_overrides"] += bool(override)
         self._stats["fallback_steps"] += bool(override) or self._stats["fallbacks"] > braked
         return command
 
-    def _solve_step(self, observation: ControlObservation, forecast: Forecast) -> tuple[float, float]:
+    def _solve_step(self, observation: ControlObservation, forecast: Forecast,
+                    overridden: Callable[[tuple[float, float]], bool]) -> tuple[float, float]:
         if self.path is None:
             raise RuntimeError("MPCController.act called before reset(scenario, scene)")
         o, prob = self.options, self.problem
@@ -215,7 +227,7 @@ class MPCController(PathTracking):
         self.last_slots = slots
         context = (robot, origin, carrot, heading, slots)
         shifted = self._nlp_from(self._guess(robot, observation.time_s, carrot_s), *context)
-        calls, sol = self._solve(shifted, context)
+        calls, sol = self._solve(shifted, context, overridden)
         if not calls[0].ok:
             self._stats["failures"] += 1
             self._stats["rescues"] += sol.ok
@@ -235,8 +247,7 @@ class MPCController(PathTracking):
             self.last_plan = w[prob.x_idx]
             if not (infeasible or late):
                 self._stats["used"][sol.solver] += 1
-                a0, alpha0 = w[prob.acc_idx[0]]
-                return self._command(robot, robot[3] + a0 * self.dt_s, robot[4] + alpha0 * self.dt_s)
+                return self._first_command(w, robot)
             self._stats["infeasible" if infeasible else "over_budget"] += 1
         else:
             self._cold_next = True  # keep the last good plan for braking, but warm-start the next solve cold
@@ -244,12 +255,14 @@ class MPCController(PathTracking):
         self._stats["used"]["brake"] += 1
         return self._brake(robot, observation.time_s)
 
-    def _solve(self, nlp: tuple[np.ndarray, np.ndarray], context: tuple) -> tuple[list[SolveResult], SolveResult]:
+    def _solve(self, nlp: tuple[np.ndarray, np.ndarray], context: tuple,
+               overridden: Callable[[tuple[float, float]], bool]) -> tuple[list[SolveResult], SolveResult]:
         """(every solver call of the step, the one whose plan is used); module docstring, step 3. ``nlp`` is (w0, p)
         of the shifted (or cold) guess, ``context`` the step's (robot, origin, carrot, heading, slots). With
         ``brake_start``, the braking guess is solved too when the first solve failed or ended above what the braking
-        guess scores as it stands (its merit); the lower objective is kept. With ``finish_capped_cuts``, a capped plan
-        that cuts in is then solved on without the budget."""
+        guess scores as it stands (its merit); the lower objective is kept. A capped plan that cuts in
+        (``finish_capped_cuts``) or whose command the safety filter would override (``overridden``,
+        ``finish_capped_overrides``) is then solved on without the budget."""
         o, prob = self.options, self.problem
         w0, p = nlp
         calls = [prob.solve(o.solver, w0, p, self._lbx, self._ubx)]
@@ -265,11 +278,18 @@ class MPCController(PathTracking):
         if not sol.ok and o.fallback_solver not in ("none", o.solver):
             calls.append(prob.solve(o.fallback_solver, w0, p, self._lbx, self._ubx))
             sol = calls[-1]
-        if sol.capped and o.finish_capped_cuts and self._cuts_in(sol.w, context):
+        cuts = sol.capped and o.finish_capped_cuts and self._cuts_in(sol.w, context)
+        if cuts or sol.capped and o.finish_capped_overrides and overridden(self._first_command(sol.w, context[0])):
             self._stats["finished"] += 1
+            self._stats["finished_overrides"] += not cuts
             calls.append(self.finishing_problem.solve(o.solver, sol.w, p_sol, self._lbx, self._ubx))
             sol = calls[-1] if calls[-1].ok else sol
         return calls, sol
+
+    def _first_command(self, w: np.ndarray, robot: np.ndarray) -> tuple[float, float]:
+        """The command (v, ω) plan ``w`` sends for the next simulation step: its first accelerations applied."""
+        a0, alpha0 = w[self.problem.acc_idx[0]]
+        return self._command(robot, robot[3] + a0 * self.dt_s, robot[4] + alpha0 * self.dt_s)
 
     def _cuts_in(self, w: np.ndarray, context: tuple) -> bool:
         """Whether solve-frame plan ``w``'s first step cuts deeper into a likely disc (:func:`_cuts_deeper`)."""
@@ -366,37 +386,6 @@ class MPCController(PathTracking):
         else:
             omega = robot[4] - np.sign(robot[4]) * min(abs(robot[4]), self.limits.alpha_max_radps2 * self.dt_s)
         return self._command(robot, v, omega)
-
-
-def swept_halfplanes(agent_xy: np.ndarray, clearance_m: np.ndarray, plan_xy: np.ndarray,
-                     robot_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(support [S, N, 2], normals [S, N, 2]) of the halfplane rows ``n · (p − support) ≥ d``, one per slot
-    (agent positions [S, N, 2] at the MPC steps, clearance [S]) and step.
-
-    Each row keeps the robot clear of the agent's whole *swept segment* around step k, from half a step
-    before to half a step after (an SDD biker moves 1.8 m per 0.3 s step; the samples alone let a stopped
-    robot wait on its line). The normal points from the segment's point nearest the warm-start plan
-    [N, 2] towards the plan (the convex-feasible-set linearisation, continuous as the plan moves); the
-    support is the segment's end furthest along it, so the half-plane clears the whole segment. A slot whose
-    disc holds the robot now (at step 1) would, through a plan that runs on past the agent, put the robot
-    on its far side; its normals point towards the robot's current position instead (leave the way it
-    came), as where the plan touches the segment; +x where the robot does too."""
-    a = np.asarray(agent_xy, float)
-    ahead = np.concatenate([a[:, 1:], 2 * a[:, -1:] - a[:, -2:-1]], axis=1) if a.shape[1] > 1 else a
-    behind = np.concatenate([2 * a[:, :1] - a[:, 1:2], a[:, :-1]], axis=1) if a.shape[1] > 1 else a
-    start, end = (a + behind) / 2, (a + ahead) / 2  # the segment from half a step before to half after
-    seg = end - start
-    along = np.einsum("snd,snd->sn", plan_xy[None] - start, seg) / np.maximum(np.einsum("snd,snd->sn", seg, seg), 1e-12)
-    nearest = start + np.clip(along, 0.0, 1.0)[..., None] * seg
-    to_plan = plan_xy[None] - nearest
-    to_robot = np.broadcast_to(robot_xy[None, None], a.shape) - nearest
-    robot_inside = np.linalg.norm(robot_xy[None] - a[:, 0], axis=-1) < np.asarray(clearance_m)  # [S]
-    use_robot = robot_inside[:, None, None] | (np.linalg.norm(to_plan, axis=-1, keepdims=True) <= 1e-6)
-    normals = np.where(use_robot, to_robot, to_plan)
-    norm = np.linalg.norm(normals, axis=-1, keepdims=True)
-    normals = np.where(norm > 1e-6, normals / np.maximum(norm, 1e-12), np.array([1.0, 0.0]))
-    start_further = np.einsum("snd,snd->sn", start - end, normals)[..., None] >= 0
-    return np.where(start_further, start, end), normals
 
 
 def _cuts_deeper(p1: np.ndarray, robot_xy: np.ndarray, slots: AgentSlots, slack_m: float) -> bool:

@@ -101,7 +101,7 @@ class MPCOptions:
             bench crowd and matched it in the loop (docs/history/solve_times.md, session 10).
         agent_constraint: ``disc`` (default: ``‖p − a‖ ≥ d``, non-convex) or ``halfplane``: each row is a
             half-plane ``n · (p − a) ≥ d`` that clears the agent's segment swept over the step, facing the
-            warm-start plan (``mpc.swept_halfplanes``): linear, inside the disc's complement, re-linearised every
+            warm-start plan (``halfplanes.swept_halfplanes``): linear, inside the disc's complement, re-linearised every
             step as in sequential convex MPC. Fewer, cheaper FATROP iterations (20 × 3 through 12 rows: p95
             0.51× the session-9 10 × 3 disc default's), but on the non-test videos it raised p2t's at-fault contacts
             (docs/controllers/halfplane.md), so it is not the default.
@@ -128,6 +128,10 @@ class MPCOptions:
             the budget's lost arrivals there: a solve stopped with the plan still inside a newly forecast mode's disc.
             Few steps take this path, so the budget's bound on the p95 holds (``testbed bench --mpc``,
             docs/controllers/session21/loop_times.py).
+        finish_capped_overrides: with an ``iteration_budget``, a capped plan whose command the passive-safety filter
+            would override is solved on the same way (``stats['finished_overrides']``). Session 21 traced p2t's lost
+            arrivals to capped plans that drove faster than the converged one, a step later overridden by the filter
+            (which rolls out the whole braking manoeuvre; the first-step test does not see a cut-in later on).
         tol: solver convergence tolerance.
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
             under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
@@ -200,6 +204,7 @@ class MPCOptions:
     max_iter: int = 100
     iteration_budget: int = 15
     finish_capped_cuts: bool = True
+    finish_capped_overrides: bool = True
     tol: float = 1e-4
     jit: bool = field(default_factory=jit_default)
     time_budget_s: float = math.inf
@@ -237,7 +242,8 @@ class MPCOptions:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"MPCOptions.{name} must be an int, got {value!r}")
         # a string such as "false" would otherwise count as True
-        for name in ("jit", "safety_filter", "brake_start", "finish_capped_cuts"):
+        for name in ("jit", "safety_filter", "brake_start", "finish_capped_cuts",
+                     "finish_capped_overrides"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"MPCOptions.{name} must be True or False, got {getattr(self, name)!r}")
         check_ranges(self, _RANGES)

@@ -18,7 +18,7 @@ k's path constraints, and finally stage N's path constraints. Path constraints o
   With ``agent_constraint='halfplane'`` the distance is replaced by ``n_{j,k} · (p_k − a_{j,k})``, ``n`` a unit
   normal per row and stage (a parameter): a linear row inside the disc's complement (the MPC faces it towards
   the warm-start plan and puts ``a`` at the far end of the agent's segment swept over the step,
-  ``mpc.swept_halfplanes``);
+  ``halfplanes.swept_halfplanes``);
 * obstacle slot i:  ``‖p_k − o_i‖ + s_static,k ≥ d_static``.
 
 Speed, turn rate, acceleration limits and ``s ≥ 0`` are variable bounds. The cost sums, per

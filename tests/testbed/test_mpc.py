@@ -304,7 +304,7 @@ def test_bench_times_a_smaller_mpc_in_the_same_crowd():
 
 
 def test_swept_halfplanes_clear_the_agent_between_samples():
-    from testbed.control.mpc import swept_halfplanes
+    from testbed.control.halfplanes import swept_halfplanes
 
     robot = np.array([-5.0, 0.0])
     standing = np.zeros((1, 3, 2))
@@ -490,7 +490,8 @@ def test_an_iteration_budget_drives_on_from_capped_iterates_where_max_iter_would
     # ``iteration_budget`` the capped iterate is the plan, the next step goes on from it, and the robot still passes
     # the head-on walker and arrives.
     budget = cases.run_case(cases.head_on_case("cv"),
-                            MPCController(MPCOptions(iteration_budget=3, finish_capped_cuts=False, jit=False)))
+                            MPCController(MPCOptions(iteration_budget=3, finish_capped_cuts=False,
+                                                     finish_capped_overrides=False, jit=False)))
     capped_as_failure = cases.run_case(cases.head_on_case("cv"), MPCController(MPCOptions(max_iter=3, jit=False)))
     steps = budget.stats["steps"]
     assert budget.stats["capped"] > steps / 2 and budget.stats["failures"] == 0
@@ -506,7 +507,7 @@ def test_a_capped_plan_that_cuts_into_a_disc_is_solved_on_instead_of_braking():
     # forecast mode's disc. In the escort case (a walker fanning out across the robot's way) a budget of 3 brakes on
     # 11 such steps; solved on without the budget, those plans clear the discs and the brake is not needed.
     def run(finish: bool):
-        options = MPCOptions(iteration_budget=3, finish_capped_cuts=finish, jit=False)
+        options = MPCOptions(iteration_budget=3, finish_capped_cuts=finish, finish_capped_overrides=False, jit=False)
         return cases.run_case(cases.escort_case(), MPCController(options))
 
     braking, finishing = run(False), run(True)
@@ -514,6 +515,23 @@ def test_a_capped_plan_that_cuts_into_a_disc_is_solved_on_instead_of_braking():
     assert finishing.stats["finished"] >= 1 and finishing.stats["infeasible"] < braking.stats["infeasible"] / 2
     assert max(finishing.stats["iterations"]) > 2 * (3 + 1)  # the finishing solve ran past the budget
     assert finishing.reached_goal() and np.nanmin(finishing.surface_distance()) > 0.5
+
+
+def test_a_capped_plan_the_safety_filter_would_override_is_solved_on():
+    # session 22: a capped plan can be fine at its first step and still be one the filter overrides (its braking
+    # roll-out runs into an agent later). In the wedged case (two people standing across the way) a budget of 2
+    # leaves the robot pushing into the gap: the filter overrides it on most steps and it ends touching the pair.
+    # Solved on without the budget, those plans are the converged MPC's, which waits and then plans around them.
+    def run(finish: bool):
+        options = MPCOptions(iteration_budget=2, finish_capped_overrides=finish, jit=False)
+        return cases.run_case(cases.wedged_case(), MPCController(options))
+
+    overridden, finishing = run(False), run(True)
+    assert overridden.stats["finished_overrides"] == 0 and overridden.stats["safety_overrides"] >= 40
+    assert not overridden.reached_goal() and np.nanmin(overridden.surface_distance()) < 0
+    assert finishing.stats["finished_overrides"] >= 1
+    assert finishing.stats["safety_overrides"] < overridden.stats["safety_overrides"] / 4
+    assert finishing.reached_goal() and np.nanmin(finishing.surface_distance()) > 0
 
 
 def test_the_budget_caps_the_primary_solver_only():
