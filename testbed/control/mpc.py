@@ -22,9 +22,9 @@ Per step (``act``):
    :meth:`MPCProblem.merit` (its objective with the slacks just meeting the rows), and the lower objective
    wins. Where the way is clear the shifted plan's objective is far below a standing robot's, so most steps
    solve once. FATROP stops at ``iteration_budget`` iterations (15; a real-time MPC, since session 21) and a capped
-   plan is used as it stands, unless its first step cuts into a disc (``finish_capped_cuts``) or the safety filter
-   (step 5) would override its command (``finish_capped_overrides``, session 22): then it is solved on without the
-   budget;
+   plan is used as it stands, unless its first step cuts into a disc (``finish_capped_cuts``) or, opt-in, the
+   safety filter (step 5) would override its command (``finish_capped_overrides``, session 22): then it is solved
+   on without the budget;
 4. if both fail, the solve is late (over ``time_budget_s``) or the first MPC step cannot keep
    the agents' discs apart (``infeasible_slack_m``), brake along the previous plan: decelerate
    at the acceleration limit with the previous plan's turn rate. Counted in ``stats``;

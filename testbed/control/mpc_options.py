@@ -129,9 +129,11 @@ class MPCOptions:
             Few steps take this path, so the budget's bound on the p95 holds (``testbed bench --mpc``,
             docs/controllers/session21/loop_times.py).
         finish_capped_overrides: with an ``iteration_budget``, a capped plan whose command the passive-safety filter
-            would override is solved on the same way (``stats['finished_overrides']``). Session 21 traced p2t's lost
-            arrivals to capped plans that drove faster than the converged one, a step later overridden by the filter
-            (which rolls out the whole braking manoeuvre; the first-step test does not see a cut-in later on).
+            would override is solved on the same way (``stats['finished_overrides']``). Off by default: session 21
+            traced a lost p2t arrival to capped plans the filter then overrode (it rolls out the whole braking
+            manoeuvre; the first-step test does not see a cut-in later on), but on the non-test videos it changed 4
+            of 550 outcomes, 2 each way, and the fallback steps by -1 to -4 % (session 22,
+            docs/controllers/session22/); in the wedged case under a budget of 2 it is what lets the robot arrive.
         tol: solver convergence tolerance.
         jit: compile the primary solver's NLP functions to C (gcc via CasADi's JIT), cached on disk per shape
             under ``$LOOPCAST_CACHE/mpc/``: the same solutions bit for bit in ~0.6-0.7× the solve time, after a
@@ -204,7 +206,7 @@ class MPCOptions:
     max_iter: int = 100
     iteration_budget: int = 15
     finish_capped_cuts: bool = True
-    finish_capped_overrides: bool = True
+    finish_capped_overrides: bool = False
     tol: float = 1e-4
     jit: bool = field(default_factory=jit_default)
     time_budget_s: float = math.inf

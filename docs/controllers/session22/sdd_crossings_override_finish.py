@@ -21,7 +21,7 @@ _spec.loader.exec_module(_crossings)
 
 def finish_overrides() -> bool:
     """Whether this run solves on the capped plans the safety filter would override: ``LOOPCAST_FINISH_OVERRIDES``."""
-    text = os.environ.get("LOOPCAST_FINISH_OVERRIDES", "1")
+    text = os.environ.get("LOOPCAST_FINISH_OVERRIDES", "1")  # the file exists to run it on
     if text not in ("0", "1"):
         raise ValueError(f"LOOPCAST_FINISH_OVERRIDES must be 0 or 1, got {text!r}")
     return text == "1"
