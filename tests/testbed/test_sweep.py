@@ -75,8 +75,15 @@ def test_sigkill_of_parent_then_rerun_finishes_each_episode_once(tmp_path):
     n_before = len(lines.read_text().splitlines())
     assert 3 <= n_before < 12, "the sweep should have been killed midway"
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
-    keys = [json.loads(x)["key"] for x in lines.read_text().splitlines() if x.strip()]
+    keys, torn = [], []
+    for i, x in enumerate(lines.read_text().splitlines(), 1):
+        try:
+            keys.append(json.loads(x)["key"])
+        except json.JSONDecodeError:
+            torn.append(i)  # the kill may land mid-write: that line stays, the reader skips it, its episode reruns
     assert len(keys) == 12 and len(set(keys)) == 12
+    assert torn in ([], [n_before])
+    assert len(read_records(out)) == 12
 
 
 def test_bad_engine_and_duplicate_keys(tmp_path):
